@@ -1,0 +1,42 @@
+# trackdeg — the two commands a fresh machine needs are `make demo` and `make test`.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+# One BLAS thread: on a 2-core machine two OpenBLAS threads were measured 10–20x slower
+# than one for the many small frequency-by-frequency solves of this model.
+export OPENBLAS_NUM_THREADS := 1
+export OMP_NUM_THREADS := 1
+export MKL_NUM_THREADS := 1
+# No telemetry, no network at run time.
+export PREFECT_SERVER_ANALYTICS_ENABLED := false
+export DO_NOT_TRACK := 1
+export RERUN_ANALYTICS := 0
+
+.PHONY: install test demo lint bench study clean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	@touch $(STAMP)
+
+test: install
+	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+lint: install
+	$(BIN)/ruff check .
+
+demo: install
+	$(BIN)/python -m trackdeg.demo
+
+bench: install
+	$(BIN)/python benchmarks/bench_solver.py
+
+study: install
+	$(BIN)/trackdeg study all --out study
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache .prefect

@@ -1,0 +1,948 @@
+"""The double-periodic frequency-domain wheel/track model of Sadri, Lu & Steenbergen [1].
+
+A Timoshenko rail on discrete pad-sleeper-ballast supports, one period of N = N1 + N2 + N3
+supports repeated every l* = N l_s, and an unsprung wheel mass on a linearised Hertz spring
+moving at constant speed v towards increasing support index. The contact force is l*/v
+periodic, F_c(t) = sum_m F_m exp(j m Omega t) with Omega = 2 pi v / l* (Eq. 8); the rail
+response is expanded in the harmonics n = -Nt..Nt of the period (Eq. 11) and the coupling of
+harmonics through the supports (Eq. 25-27, with the sign of MODEL_NOTES) gives, at each
+frequency omega, the matrix CO(omega) whose inverse Theta(omega) relates rail harmonics to
+force harmonics (Eq. 29-30). The force harmonics follow from theta(0) = (1/2pi) int Theta
+(Eq. 33-40); the energy dissipated in ballast damper i per wheel passage follows by Parseval
+from the sleeper velocity spectrum (Eq. 41-42).
+
+Conventions
+-----------
+- SI units everywhere; displacements positive **downward**.
+- F_c = k_H (w_b(vt, t) - w_w(t)) is the force on the wheel (Eq. 2); F_0 = -Q.
+- Supports at x_i = i l_s, i = 0..N-1; the wheel is at x = v t.
+- Fourier transform as Eq. 10: X(omega) = int x(t) exp(-j omega t) dt.
+- E_i [J] is the energy dissipated in the ballast damper of support i during one passage.
+
+Two methods compute Theta(omega):
+``dense``
+    the direct inverse of the (2Nt+1)^2 matrix CO at every frequency node (Eq. 29);
+``structured`` (default)
+    CO = CO_u + B_D diag(G_D - G_ref) B_D^H / l*: for the reference (nominal) support the
+    coupling is block-diagonal by residue class n mod N with rank-one blocks, inverted in
+    closed form (Sherman-Morrison), and the supports that differ from the reference are a
+    rank-|D| Woodbury update. Both give the same numbers to rounding.
+
+References
+----------
+.. [1] M. Sadri, T. Lu, M. Steenbergen (2019). Railway track degradation: the contribution
+   of a spatially variant support stiffness - local variation. J. Sound Vib. 455, 203-220.
+   https://doi.org/10.1016/j.jsv.2019.05.006
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from trackdeg import quadrature as quad
+from trackdeg.errors import ConvergenceWarning, ParameterError
+from trackdeg.params import DampingModel, Rail, Support, Track, Wheel, hotspot_track
+
+Method = Literal["structured", "dense"]
+
+SOLVER_VERSION = "1.0"
+
+
+# --------------------------------------------------------------------------------------
+# Element functions
+# --------------------------------------------------------------------------------------
+
+
+def rail_dynamic_stiffness(rail: Rail, wavenumber: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """Dynamic stiffness of the free Timoshenko rail for a wave exp(j k x) at frequency omega,
+    Lambda(k, omega) [N/m^2] (Eqs. 18-19 in [1]):
+
+        Lambda = kAG k^2 + j k kAG Pi - rhoA omega^2,
+        Pi = j k kAG / (kAG + EI k^2 - rhoI omega^2),
+
+    i.e. Lambda = kAG k^2 (EI k^2 - rhoI omega^2) / (kAG + EI k^2 - rhoI omega^2) - rhoA omega^2.
+    In the moving-frame expansion k = 2 pi n / l* - omega / v. Real for real arguments.
+    """
+    k2 = wavenumber * wavenumber
+    om2 = omega * omega
+    kag = rail.shear_stiffness
+    bend = rail.bending_stiffness * k2 - rail.rotary_inertia * om2
+    return kag * k2 * bend / (kag + bend) - rail.mass_per_length * om2
+
+
+def support_dynamic_stiffness(
+    pad_stiffness: np.ndarray,
+    pad_damping: np.ndarray,
+    sleeper_mass: np.ndarray,
+    ballast_stiffness: np.ndarray,
+    ballast_damping: np.ndarray,
+    omega: np.ndarray,
+) -> np.ndarray:
+    """Dynamic stiffness of a support seen by the rail, G(omega) = R / w_b [N/m] (Eq. 21 in [1]):
+
+        G = (j w c_p + k_p)(-w^2 M_s + j w c_b + k_b) / (-w^2 M_s + j w (c_p + c_b) + k_p + k_b).
+
+    Arrays broadcast; ``omega`` [rad/s].
+    """
+    jw = 1j * omega
+    pad = jw * pad_damping + pad_stiffness
+    ground = -(omega**2) * sleeper_mass + jw * ballast_damping + ballast_stiffness
+    return pad * ground / (pad + ground)
+
+
+def sleeper_transfer(
+    pad_stiffness: np.ndarray,
+    pad_damping: np.ndarray,
+    sleeper_mass: np.ndarray,
+    ballast_stiffness: np.ndarray,
+    ballast_damping: np.ndarray,
+    omega: np.ndarray,
+) -> np.ndarray:
+    """Sleeper over rail displacement at a support, w_s / w_b [-] (Eq. 41 in [1] without j omega):
+
+        T = (j w c_p + k_p) / (-w^2 M_s + j w (c_p + c_b) + k_p + k_b).
+    """
+    jw = 1j * omega
+    pad = jw * pad_damping + pad_stiffness
+    return pad / (pad - (omega**2) * sleeper_mass + jw * ballast_damping + ballast_stiffness)
+
+
+def _support_arrays(supports: Sequence[Support]) -> tuple[np.ndarray, ...]:
+    return tuple(
+        np.array([getattr(s, name) for s in supports], dtype=float)
+        for name in ("pad_stiffness", "pad_damping", "sleeper_mass", "ballast_stiffness", "ballast_damping")
+    )
+
+
+# --------------------------------------------------------------------------------------
+# Harmonic layout
+# --------------------------------------------------------------------------------------
+
+
+def harmonic_count(n_supports: int, sleeper_harmonics: int) -> int:
+    """Nt = nh N + (N - 1) // 2: the rail harmonics -Nt..Nt keep ``nh`` sleeper-spacing
+    harmonics (every residue class n mod N gets 2 nh + 1 members for odd N)."""
+    return sleeper_harmonics * n_supports + (n_supports - 1) // 2
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Index bookkeeping of the harmonics -Nt..Nt for a period of N supports."""
+
+    n_supports: int
+    nt: int
+    n: np.ndarray  # (M,) harmonic numbers
+    cls: np.ndarray  # (M,) residue class n mod N
+    members: np.ndarray  # (N, b) harmonic positions of each class, -1 padded
+    mask: np.ndarray  # (N, b) True where members is real
+
+    @classmethod
+    def make(cls, n_supports: int, nt: int) -> _Layout:
+        n = np.arange(-nt, nt + 1)
+        c = np.mod(n, n_supports)
+        counts = np.bincount(c, minlength=n_supports)
+        b = int(counts.max())
+        members = -np.ones((n_supports, b), dtype=int)
+        fill = np.zeros(n_supports, dtype=int)
+        for pos, q in enumerate(c):
+            members[q, fill[q]] = pos
+            fill[q] += 1
+        return cls(n_supports, nt, n, c, members, members >= 0)
+
+
+# --------------------------------------------------------------------------------------
+# Kernels: Theta(omega) = CO(omega)^-1 by two methods
+# --------------------------------------------------------------------------------------
+
+
+class _Kernel:
+    """Evaluates Theta(omega) = CO(omega)^-1 of Eq. 29 for a track, speed and harmonic set.
+
+    ``shift`` is the Bloch wavenumber in k_n = 2 pi n / l* - shift; the moving load uses
+    shift = omega / v (Eq. 11), the stationary receptance an independent wavenumber.
+    """
+
+    def __init__(self, track: Track, nt: int) -> None:
+        self.track = track
+        self.rail = track.rail
+        self.N = track.n_supports
+        self.lstar = track.period_length
+        self.ls = track.sleeper_spacing
+        self.lay = _Layout.make(self.N, nt)
+        self.M = 2 * nt + 1
+        self.k0 = 2.0 * np.pi * self.lay.n / self.lstar  # (M,)
+        self.arrays = _support_arrays(track.supports)
+        self.ref_arrays = _support_arrays([track.reference])
+
+    def lam(self, omega: np.ndarray, shift: np.ndarray) -> np.ndarray:
+        """Lambda_n (K, M)."""
+        k = self.k0[None, :] - shift[:, None]
+        return rail_dynamic_stiffness(self.rail, k, omega[:, None])
+
+    def supports_G(self, omega: np.ndarray) -> np.ndarray:
+        """G_i (K, N)."""
+        return support_dynamic_stiffness(*(a[None, :] for a in self.arrays), omega[:, None])
+
+    def apply(self, omega: np.ndarray, shift: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        """Theta(omega) @ rhs for rhs (M,) or (K, M): returns (K, M)."""
+        raise NotImplementedError
+
+    def integral(self, omega: np.ndarray, weight: np.ndarray) -> np.ndarray:
+        """sum_k weight_k Theta(omega_k) with shift = omega / v: (M, M)."""
+        raise NotImplementedError
+
+
+class _DenseKernel(_Kernel):
+    """Direct inverse of CO at every node (Eq. 26-29), for cross-checks."""
+
+    def __init__(self, track: Track, nt: int, speed: float | None) -> None:
+        super().__init__(track, nt)
+        self.speed = speed
+        n = self.lay.n
+        # coupling C_nm = (1/l*) sum_i G_i exp(j 2 pi (m - n) i / N)   (Eq. 25, sign of MODEL_NOTES)
+        self.lag = np.mod(n[None, :] - n[:, None], self.N)  # (M, M): (m - n) mod N
+
+    def matrix(self, omega: np.ndarray, shift: np.ndarray) -> np.ndarray:
+        G = self.supports_G(omega)  # (K, N)
+        Ghat = np.fft.ifft(G, axis=-1) * self.N  # Ghat_p = sum_i G_i exp(j 2 pi p i / N)
+        C = Ghat[:, self.lag] / self.lstar
+        idx = np.arange(self.M)
+        C[:, idx, idx] += self.lam(omega, shift)
+        return C
+
+    def _chunks(self, K: int) -> list[slice]:
+        step = max(1, int(2e7 // (self.M * self.M * 16)))
+        return [slice(s, min(K, s + step)) for s in range(0, K, step)]
+
+    def apply(self, omega: np.ndarray, shift: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        out = np.empty((omega.size, self.M), dtype=complex)
+        rhs = np.broadcast_to(rhs, (omega.size, self.M))
+        for sl in self._chunks(omega.size):
+            out[sl] = np.linalg.solve(self.matrix(omega[sl], shift[sl]), rhs[sl][..., None])[..., 0]
+        return out
+
+    def integral(self, omega: np.ndarray, weight: np.ndarray) -> np.ndarray:
+        acc = np.zeros((self.M, self.M), dtype=complex)
+        assert self.speed is not None
+        for sl in self._chunks(omega.size):
+            inv = np.linalg.inv(self.matrix(omega[sl], omega[sl] / self.speed))
+            acc += np.einsum("k,knm->nm", weight[sl], inv)
+        return acc
+
+
+class _StructuredKernel(_Kernel):
+    """Block-diagonal (residue class) inverse of the reference track plus a Woodbury update
+    for the supports that differ from the reference.
+
+    For the reference support alone, CO_u couples harmonic n only to m = n (mod N), with the
+    rank-one block diag(Lambda) + g 1 1^T, g = G_ref / l_s. With t_n = 1 / Lambda_n,
+    s_q = sum_{n in q} t_n and D_q = 1 + g s_q, Sherman-Morrison gives
+
+        Theta_u,nn = (1 + g s_q,-n) y_n,   Theta_u,nm = -g D_q y_n y_m,   y_n = t_n / D_q,
+
+    written (y_n = 1 / (Lambda_n (1 + g s_q,-n) + g), s_q,-n = the class sum without n)
+    so that a vanishing Lambda_n (a free rail wave) causes no cancellation. The supports D
+    that differ add B_D diag(dG) B_D^H / l* with B_ni = exp(-j 2 pi n i / N); Woodbury:
+
+        Theta = Theta_u - U Z V,  U_ni = y_n exp(-j 2 pi q_n d_i / N),
+        V_in = y_n exp(+j 2 pi q_n d_i / N),  Z = (l* I + dG K)^-1 dG,
+        K_ik = sum_q Y_q exp(j 2 pi q (d_i - d_k) / N),  Y_q = s_q / D_q.
+    """
+
+    def __init__(self, track: Track, nt: int, speed: float | None) -> None:
+        super().__init__(track, nt)
+        self.speed = speed
+        ref = track.reference
+        self.diff = np.array([i for i, s in enumerate(track.supports) if s != ref], dtype=int)
+        lay = self.lay
+        # phases exp(-j 2 pi q_n d_i / N): (M, r)
+        self.phi = np.exp(-2j * np.pi * np.outer(lay.cls, self.diff) / self.N)
+        self.diff_arrays = tuple(a[self.diff] for a in self.arrays)
+
+    def _uniform(self, omega: np.ndarray, shift: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Per class: y (K, N, b), diagonal (K, N, b), g D (K, N), Y (K, N), g (K,)."""
+        lay = self.lay
+        lam = self.lam(omega, shift)  # (K, M)
+        lam = np.where(lam == 0.0, 1e-300, lam)
+        Gref = support_dynamic_stiffness(*self.ref_arrays, omega)  # (K,)
+        g = (Gref / self.ls)[:, None, None]
+        lam_c = np.where(lay.mask[None], lam[:, np.maximum(lay.members, 0)], np.inf)  # (K, N, b)
+        t = 1.0 / lam_c  # pads -> 0
+        # class sums without each member, from prefix and suffix sums (no cancellation)
+        pre = np.cumsum(t, axis=-1) - t
+        suf = np.cumsum(t[..., ::-1], axis=-1)[..., ::-1] - t
+        excl = pre + suf
+        y = 1.0 / (lam_c * (1.0 + g * excl) + g)
+        y = np.where(lay.mask[None], y, 0.0)
+        diag = (1.0 + g * excl) * y
+        s = t.sum(axis=-1)  # (K, N)
+        D = 1.0 + g[..., 0] * s
+        Y = s / D
+        return y, diag, g[..., 0] * D, Y, g[:, 0, 0]
+
+    def _woodbury(self, omega: np.ndarray, Y: np.ndarray) -> np.ndarray:
+        """Z (K, r, r) of the Woodbury update."""
+        r = self.diff.size
+        K = omega.size
+        if r == 0:
+            return np.zeros((K, 0, 0), dtype=complex)
+        Gd = support_dynamic_stiffness(*(a[None, :] for a in self.diff_arrays), omega[:, None])
+        Gref = support_dynamic_stiffness(*self.ref_arrays, omega)
+        dG = Gd - Gref[:, None]  # (K, r)
+        c = np.fft.ifft(Y, axis=-1) * self.N  # c_p = sum_q Y_q exp(j 2 pi q p / N)
+        lag = np.mod(self.diff[:, None] - self.diff[None, :], self.N)
+        Kmat = c[:, lag]  # (K, r, r)
+        A = self.lstar * np.eye(r)[None] + dG[:, :, None] * Kmat
+        return np.linalg.solve(A, np.broadcast_to(np.eye(r), (K, r, r)) * dG[:, None, :])
+
+    def _scatter_y(self, y: np.ndarray) -> np.ndarray:
+        """y per class (K, N, b) -> per harmonic (K, M)."""
+        lay = self.lay
+        out = np.zeros((y.shape[0], self.M), dtype=complex)
+        out[:, lay.members[lay.mask]] = y[:, lay.mask]
+        return out
+
+    def apply(self, omega: np.ndarray, shift: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        lay = self.lay
+        y, diag, gD, Y, _ = self._uniform(omega, shift)
+        rhs = np.broadcast_to(rhs, (omega.size, self.M))
+        f = np.where(lay.mask[None], rhs[:, np.maximum(lay.members, 0)], 0.0)  # (K, N, b)
+        # Theta_u f per class: diag*f - gD y (y.f) + gD y^2 f  (off-diagonal part only)
+        yf = np.einsum("knb,knb->kn", y, f)
+        uf = diag * f - gD[..., None] * y * (yf[..., None] - y * f)
+        out = np.zeros((omega.size, self.M), dtype=complex)
+        out[:, lay.members[lay.mask]] = uf[:, lay.mask]
+        if self.diff.size:
+            Z = self._woodbury(omega, Y)
+            yh = self._scatter_y(y)  # (K, M)
+            Vf = np.einsum("kn,ni,kn->ki", yh, self.phi.conj(), rhs)  # (K, r)
+            out -= yh * np.einsum("ni,kij,kj->kn", self.phi, Z, Vf)
+        return out
+
+    def integral(self, omega: np.ndarray, weight: np.ndarray) -> np.ndarray:
+        assert self.speed is not None
+        lay = self.lay
+        y, diag, gD, Y, _ = self._uniform(omega, omega / self.speed)
+        # block part: sum_k w_k Theta_u,k per class
+        blocks = -np.einsum("k,kn,kna,knb->nab", weight, gD, y, y)
+        dsum = np.einsum("k,kna->na", weight, diag)
+        b = y.shape[-1]
+        ia = np.arange(b)
+        blocks[:, ia, ia] = dsum
+        acc = np.zeros((self.M, self.M), dtype=complex)
+        for q in range(self.N):
+            pos = lay.members[q][lay.mask[q]]
+            acc[np.ix_(pos, pos)] += blocks[q][np.ix_(lay.mask[q], lay.mask[q])]
+        r = self.diff.size
+        if r:
+            Z = self._woodbury(omega, Y)
+            yh = self._scatter_y(y)  # (K, M)
+            L = (weight[:, None] * yh)[:, :, None] * np.einsum("ni,kij->knj", self.phi, Z)  # (K, M, r)
+            R = yh[:, None, :] * self.phi.conj().T[None, :, :]  # (K, r, M)
+            K = omega.size
+            acc -= L.transpose(1, 0, 2).reshape(self.M, K * r) @ R.reshape(K * r, self.M)
+        return acc
+
+
+def _kernel(track: Track, nt: int, speed: float | None, method: Method) -> _Kernel:
+    if method == "dense":
+        return _DenseKernel(track, nt, speed)
+    if method == "structured":
+        return _StructuredKernel(track, nt, speed)
+    raise ParameterError("method", f"unknown method {method!r}; valid: structured, dense")
+
+
+# --------------------------------------------------------------------------------------
+# Settings and results
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """Numerical settings of :func:`solve`.
+
+    Attributes
+    ----------
+    tolerance : float
+        Target relative error on every E_i [-] (default 0.5 %).
+    harmonics : int or None
+        Sleeper-spacing harmonics nh kept (Nt = nh N + (N-1)//2); ``None`` chooses nh
+        automatically: nh = 1, 2, ... until the estimated truncation error is below
+        half the tolerance.
+    max_harmonics : int
+        Upper bound of the automatic choice.
+    quadrature_tolerance : float or None
+        Relative tolerance of the frequency integrals; default tolerance / 50.
+    method : {"structured", "dense"}
+        How Theta(omega) is computed (same numbers; dense is for cross-checks).
+    history_points : int
+        Samples of the contact-force history over one period and of the support histories.
+    """
+
+    tolerance: float = 0.005
+    harmonics: int | None = None
+    max_harmonics: int = 6
+    quadrature_tolerance: float | None = None
+    method: Method = "structured"
+    history_points: int = 256
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.tolerance) and 0.0 < self.tolerance < 0.5):
+            raise ParameterError("tolerance", f"must be in (0, 0.5), got {self.tolerance}")
+        if self.harmonics is not None and self.harmonics < 0:
+            raise ParameterError("harmonics", f"must be >= 0, got {self.harmonics}")
+        if self.method not in ("structured", "dense"):
+            raise ParameterError("method", f"unknown method {self.method!r}; valid: structured, dense")
+
+    @property
+    def quad_rtol(self) -> float:
+        return self.quadrature_tolerance if self.quadrature_tolerance is not None else self.tolerance / 50.0
+
+
+@dataclass(frozen=True)
+class Result:
+    """The solution of one wheel passage over one period of the track.
+
+    Attributes
+    ----------
+    energy : ndarray
+        (N,) E_i, energy dissipated in the ballast damper of support i per wheel passage [J]
+        (Eq. 42 by Parseval); index 0 = first support of N1.
+    dd : ndarray
+        (N-1,) differential dissipation DD_i = E_{i+1} - E_i [J] (Eq. 45).
+    mdd : float
+        MDD = max |DD_i| [J] (Eq. 44).
+    mdd_index : int
+        The 0-based i of the largest |DD_i|: the hotspot lies between supports i and i+1.
+    rms : float
+        RMS of E_i over the whole period (Eq. 43 with N_e = N) [J].
+    rms_dd : float
+        RMS of DD_i over the N-1 differences (Eq. 46) [J].
+    dd_degraded : float
+        DD between the last degraded support and the one after it [J] (measure (d) of §3.3);
+        NaN if the track has no degraded support.
+    uniform_energy : float
+        E per support of the uniform track of the reference support, same settings [J].
+    speed : float
+        v [m/s].
+    harmonics : ndarray
+        (M,) harmonic numbers m = -Nt..Nt.
+    contact_force_harmonics : ndarray
+        (M,) complex F_m [N] (Eq. 8); F_0 = -Q.
+    contact_force_time : ndarray
+        (T,) times over one period l*/v [s], wheel at x = v t.
+    contact_force : ndarray
+        (T,) F_c(t), force on the wheel [N] (negative = compression).
+    static_deflection : float
+        Mean rail deflection under the wheel [m], positive downward.
+    history_time : ndarray
+        (T,) time relative to the wheel passing each support [s].
+    rail_displacement : ndarray
+        (N, T) rail displacement at each support vs history_time [m], positive downward.
+    sleeper_displacement : ndarray
+        (N, T) sleeper displacement at each support [m], positive downward.
+    converged : bool
+        Whether the error estimate met the tolerance.
+    error_estimate : float
+        Estimated relative error on the E_i (harmonic truncation + quadrature) [-].
+    settings : dict
+        The numerical settings used (method, nh, Nt, nodes, tolerances, errors).
+    """
+
+    energy: np.ndarray
+    dd: np.ndarray
+    mdd: float
+    mdd_index: int
+    rms: float
+    rms_dd: float
+    dd_degraded: float
+    uniform_energy: float
+    speed: float
+    harmonics: np.ndarray
+    contact_force_harmonics: np.ndarray
+    contact_force_time: np.ndarray
+    contact_force: np.ndarray
+    static_deflection: float
+    history_time: np.ndarray
+    rail_displacement: np.ndarray
+    sleeper_displacement: np.ndarray
+    converged: bool
+    error_estimate: float
+    settings: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        """The JSON form used by ``trackdeg solve --json`` (keys are a contract)."""
+        return {
+            "energy_J": self.energy.tolist(),
+            "dd_J": self.dd.tolist(),
+            "rms_J": self.rms,
+            "rms_dd_J": self.rms_dd,
+            "mdd_J": self.mdd,
+            "mdd_index": self.mdd_index,
+            "dd_degraded_J": None if math.isnan(self.dd_degraded) else self.dd_degraded,
+            "uniform_energy_J": self.uniform_energy,
+            "speed_kmh": self.speed * 3.6,
+            "static_deflection_m": self.static_deflection,
+            "converged": self.converged,
+            "error_estimate": self.error_estimate,
+            "settings": self.settings,
+        }
+
+
+def indicators(energy: np.ndarray) -> tuple[np.ndarray, float, int, float, float]:
+    """DD_i (Eq. 45), MDD and its index (Eq. 44), RMS over all supports (Eq. 43) and RMS(DD)
+    (Eq. 46) of the per-support energies ``energy`` [J]."""
+    energy = np.asarray(energy, dtype=float)
+    dd = np.diff(energy)
+    if dd.size:
+        idx = int(np.argmax(np.abs(dd)))
+        mdd = float(abs(dd[idx]))
+        rms_dd = float(np.sqrt(np.mean(dd**2)))
+    else:
+        idx, mdd, rms_dd = 0, 0.0, 0.0
+    rms = float(np.sqrt(np.mean(energy**2)))
+    return dd, mdd, idx, rms, rms_dd
+
+
+# --------------------------------------------------------------------------------------
+# The solver
+# --------------------------------------------------------------------------------------
+
+
+def _check_speed(track: Track, speed: float) -> None:
+    if not math.isfinite(speed) or speed <= 0.0:
+        raise ParameterError("speed", f"must be > 0, got {speed!r} m/s")
+    vcr = track.critical_speed()
+    if speed >= vcr:
+        raise ParameterError(
+            "speed",
+            f"{speed * 3.6:.1f} km/h is at or above the track's critical speed "
+            f"(estimate {vcr * 3.6:.0f} km/h); the model is not valid there",
+        )
+
+
+def _initial_panels(fmap: quad.FrequencyMap, speed: float, track: Track, nt: int) -> np.ndarray:
+    """Initial panels in tau: fine where the moving-load harmonics live (omega <~ (Nt+1) Omega
+    plus the quasi-static width), geometric above up to the cut-off, a few tail panels."""
+    omega_c = fmap.omega_c
+    Omega = 2.0 * np.pi * speed / track.period_length
+    k_s = track.reference.static_stiffness / track.sleeper_spacing
+    beta = (k_s / (4.0 * track.rail.bending_stiffness)) ** 0.25
+    width = speed * beta  # quasi-static peak width [rad/s]
+    om_h = min((nt + 1) * Omega + 4.0 * width, omega_c)
+    step = max(Omega, 0.5 * width)
+    lin = np.arange(0.0, om_h, step)
+    geo = om_h * 1.08 ** np.arange(1, 400)
+    geo = geo[geo < omega_c]
+    pts = np.unique(np.concatenate([lin, [om_h], geo, [omega_c]]))
+    tau = pts / omega_c
+    tail = 1.0 + np.array([0.0, 0.5, 0.75, 0.875, 0.9375, 1.0])
+    tau = np.concatenate([tau[tau < 1.0], tail])
+    return np.stack([tau[:-1], tau[1:]], axis=1)
+
+
+@dataclass(frozen=True)
+class _Pass:
+    energy: np.ndarray
+    F: np.ndarray
+    theta0: np.ndarray
+    quad_theta: quad.Quadrature
+    quad_energy: quad.Quadrature
+    quad_error: float
+    quad_converged: bool
+    nt: int
+
+
+def _solve_fixed(track: Track, wheel: Wheel, speed: float, nh: int, settings: SolverSettings) -> _Pass:
+    """One solution at a fixed harmonic count nh."""
+    N = track.n_supports
+    nt = harmonic_count(N, nh)
+    kern = _kernel(track, nt, speed, settings.method)
+    M = kern.M
+    lstar = track.period_length
+    Omega = 2.0 * np.pi * speed / lstar
+    rtol = settings.quad_rtol
+    omega_c = max(3.0 * (nt + 1) * Omega, 2.0 * np.pi * 2500.0)
+    fmap = quad.FrequencyMap(omega_c)
+    panels = _initial_panels(fmap, speed, track, nt)
+
+    # --- pass 1: theta(0), driven by probes: the static column and a decaying test vector
+    n = kern.lay.n
+    probe = np.zeros((2, M), dtype=complex)
+    probe[0, nt] = 1.0
+    probe[1] = 1.0 / (1.0 + np.abs(n)) ** 2
+
+    def f_probe(om: np.ndarray) -> np.ndarray:
+        sh = om / speed
+        cols = [kern.apply(om, sh, p) for p in probe]
+        return np.concatenate(cols, axis=1)
+
+    _, q1, ok1 = quad.adaptive(f_probe, panels, fmap, rtol, per_component=False)
+    A = kern.integral(q1.omega, q1.weight)
+    # Theta(-omega) = P conj(Theta(omega)) P, P flips m -> -m  (real-signal symmetry)
+    theta0 = (A + np.conj(A[::-1, ::-1])) / (2.0 * np.pi)
+
+    # --- contact force harmonics, Eqs. 36-40
+    Q = wheel.static_load
+    nz = n != 0
+    m_nz = n[nz].astype(float)
+    H = theta0[np.ix_(nz, nz)] / speed
+    H[np.diag_indices_from(H)] += 1.0 / wheel.contact_stiffness - 1.0 / (wheel.unsprung_mass * (m_nz * Omega) ** 2)
+    f = np.linalg.solve(H, (Q / speed) * theta0[nz, nt])
+    F = np.empty(M, dtype=complex)
+    F[nz] = f
+    F[nt] = -Q
+
+    # --- pass 2: E_i = (c_b,i / pi) int_0^inf |v_s,i|^2 d omega  (Eq. 41-42, Parseval)
+    pk, pc, ms, bk, bc = kern.arrays
+    i = np.arange(N)
+    expo = np.exp(2j * np.pi * np.outer(n, i) / N)  # (M, N): sum_m exp(j 2 pi m i / N)
+
+    def rail_at_supports(om: np.ndarray) -> np.ndarray:
+        u = kern.apply(om, om / speed, F)  # Theta F
+        return -(u @ expo) / speed  # w_b(x_i, omega) without the phase exp(-j omega x_i / v)
+
+    def f_energy(om: np.ndarray) -> np.ndarray:
+        wb = rail_at_supports(om)
+        T = sleeper_transfer(pk, pc, ms, bk, bc, om[:, None])
+        vs = 1j * om[:, None] * T * wb
+        return (np.abs(vs) ** 2) * (bc / np.pi)[None, :]
+
+    energy, q2, ok2 = quad.adaptive(f_energy, q1.panels, fmap, rtol, per_component=True)
+    return _Pass(np.real(energy), F, theta0, q1, q2, max(q1.error, q2.error), ok1 and ok2, nt)
+
+
+#: Safety factor on the 1/Nt extrapolation of the harmonic truncation error. Measured on
+#: the nominal track with r = 0.25 against nh = 8: the plain 1/Nt estimate of the nh = 2
+#: error was 0.74x (100 km/h) to 1.6x (300 km/h) the true error; 2 keeps it conservative.
+TRUNCATION_SAFETY = 2.0
+
+
+def truncation_error(e_prev: np.ndarray, nt_prev: int, e: np.ndarray, nt: int) -> float:
+    """Estimated relative harmonic-truncation error of ``e`` (computed with Nt = ``nt``) from
+    the previous harmonic count: the error falls like ~1/Nt (MODEL_NOTES), so
+    err(Nt) ~ |E(Nt) - E(Nt_prev)| Nt_prev / (Nt - Nt_prev), times TRUNCATION_SAFETY;
+    the max over supports, relative to each support's energy."""
+    rel = np.max(np.abs(e - e_prev) / np.maximum(np.abs(e), 1e-12 * np.max(np.abs(e))))
+    return float(TRUNCATION_SAFETY * rel * nt_prev / (nt - nt_prev))
+
+
+def _histories(
+    track: Track, speed: float, p: _Pass, kern: _Kernel, n_points: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rail and sleeper displacement at every support vs time relative to the wheel passing
+    it, w(t) = (1/pi) Re int_0^inf w(omega) exp(j omega t) d omega, on the energy rule."""
+    N = track.n_supports
+    n = kern.lay.n
+    q = p.quad_energy
+    keep = q.omega < 4.0 * (p.nt + 1) * 2.0 * np.pi * speed / track.period_length + 2.0 * np.pi * 3000.0
+    om, w = q.omega[keep], q.weight[keep]
+    u = kern.apply(om, om / speed, p.F)
+    expo = np.exp(2j * np.pi * np.outer(n, np.arange(N)) / N)
+    wb = -(u @ expo) / speed  # (K, N)
+    T = sleeper_transfer(*kern.arrays, om[:, None])
+    half = 0.5 * track.period_length / speed
+    t = np.linspace(-half, half, n_points)
+    ph = np.exp(1j * np.outer(om, t)) * w[:, None] / np.pi  # (K, T)
+    rail = np.real(wb.T @ ph)
+    sleeper = np.real((wb * T).T @ ph)
+    return t, rail, sleeper
+
+
+def uniform_energy(track: Track, wheel: Wheel, speed: float, settings: SolverSettings | None = None) -> float:
+    """E per support of the uniform track of ``track.reference`` [J] (one-support period)."""
+    settings = settings or SolverSettings()
+    base = track.uniform(1)
+    return float(solve(base, wheel, speed, settings, _with_uniform=False).energy[0])
+
+
+def solve(
+    track: Track,
+    wheel: Wheel,
+    speed: float,
+    settings: SolverSettings | None = None,
+    *,
+    _with_uniform: bool = True,
+) -> Result:
+    """Energy dissipated in every ballast damper of one period per wheel passage.
+
+    Parameters
+    ----------
+    track : Track
+        One period of supports (x_i = i l_s); the wheel runs towards increasing i.
+    wheel : Wheel
+        Unsprung mass [kg], static load Q [N], contact stiffness k_H [N/m].
+    speed : float
+        v [m/s], 0 < v < the track's critical speed.
+    settings : SolverSettings
+
+    Returns
+    -------
+    Result
+        E_i [J] and the indicators of §3.3 in [1]; ``converged`` False (and a
+        :class:`ConvergenceWarning`) when the error estimate exceeds the tolerance.
+
+    Notes
+    -----
+    Implements Eqs. 8-42 of [1] with the corrections of MODEL_NOTES: the Dirac-comb phase
+    exp(j 2 pi (m - n) i / N) in Eq. 25/27, exp(-j omega l*/v) in Eq. 9, the m in Eq. 8.
+    The frequency integrals run over omega >= 0 using Theta(-omega) = P conj(Theta) P.
+    """
+    settings = settings or SolverSettings()
+    _check_speed(track, speed)
+    tol = settings.tolerance
+    if settings.harmonics is not None:
+        p = _solve_fixed(track, wheel, speed, settings.harmonics, settings)
+        trunc_err = float("nan")
+    else:
+        prev = _solve_fixed(track, wheel, speed, 1, settings)
+        nh = 2
+        while True:
+            p = _solve_fixed(track, wheel, speed, nh, settings)
+            trunc_err = truncation_error(prev.energy, prev.nt, p.energy, p.nt)
+            if trunc_err + p.quad_error <= tol or nh >= settings.max_harmonics:
+                break
+            prev, nh = p, nh + 1
+    error = (trunc_err if math.isfinite(trunc_err) else 0.0) + p.quad_error
+    converged = p.quad_converged and error <= tol
+    energy = p.energy
+    dd, mdd, idx, rms, rms_dd = indicators(energy)
+    dd_deg = float(dd[max(track.degraded)]) if track.degraded and max(track.degraded) < dd.size else float("nan")
+
+    kern = _kernel(track, p.nt, speed, settings.method)
+    n = kern.lay.n
+    Omega = 2.0 * np.pi * speed / track.period_length
+    tc = np.linspace(0.0, track.period_length / speed, settings.history_points, endpoint=False)
+    force = np.real(np.exp(1j * np.outer(tc, n) * Omega) @ p.F)
+    static_deflection = float(np.real(-(p.theta0[p.nt, :] @ p.F) / speed))
+    th, rail_h, sleeper_h = _histories(track, speed, p, kern, settings.history_points)
+    if _with_uniform:
+        uni_settings = SolverSettings(
+            tolerance=settings.tolerance,
+            harmonics=int((p.nt - (track.n_supports - 1) // 2) // track.n_supports),
+            quadrature_tolerance=settings.quadrature_tolerance,
+            method=settings.method,
+            history_points=8,
+        )
+        e_uni = uniform_energy(track, wheel, speed, uni_settings)
+    else:
+        e_uni = float(np.mean(energy))
+    nh_used = (p.nt - (track.n_supports - 1) // 2) // track.n_supports
+    info = {
+        "method": settings.method,
+        "sleeper_harmonics": int(nh_used),
+        "harmonics_nt": int(p.nt),
+        "tolerance": tol,
+        "quadrature_tolerance": settings.quad_rtol,
+        "quadrature_error": p.quad_error,
+        "truncation_error": None if not math.isfinite(trunc_err) else trunc_err,
+        "frequency_nodes_theta": int(p.quad_theta.omega.size),
+        "frequency_nodes_energy": int(p.quad_energy.omega.size),
+        "n1": int(min(track.degraded)) if track.degraded else None,
+        "n2": len(track.degraded),
+        "n3": int(track.n_supports - 1 - max(track.degraded)) if track.degraded else None,
+        "n_supports": track.n_supports,
+        "solver_version": SOLVER_VERSION,
+    }
+    if not converged:
+        warnings.warn(
+            f"solution at {speed * 3.6:.1f} km/h did not reach tolerance {tol:g} "
+            f"(estimate {error:.2g}); result flagged converged=False",
+            ConvergenceWarning,
+            stacklevel=2,
+        )
+    return Result(
+        energy=energy,
+        dd=dd,
+        mdd=mdd,
+        mdd_index=idx,
+        rms=rms,
+        rms_dd=rms_dd,
+        dd_degraded=dd_deg,
+        uniform_energy=e_uni,
+        speed=speed,
+        harmonics=n,
+        contact_force_harmonics=p.F,
+        contact_force_time=tc,
+        contact_force=force,
+        static_deflection=static_deflection,
+        history_time=th,
+        rail_displacement=rail_h,
+        sleeper_displacement=sleeper_h,
+        converged=converged,
+        error_estimate=error,
+        settings=info,
+    )
+
+
+# --------------------------------------------------------------------------------------
+# Section lengths N1, N3 by the convergence criterion of §3.2
+# --------------------------------------------------------------------------------------
+
+
+def _initial_lengths(speed: float) -> tuple[int, int]:
+    """A first guess of N1, N3 [-]: the wake behind a defect lengthens with speed."""
+    kmh = speed * 3.6
+    return 5, 10 + int(math.ceil(kmh / 20.0))
+
+
+def calibrate_section_lengths(
+    rail: Rail,
+    nominal: Support,
+    ratios: Sequence[float],
+    wheel: Wheel,
+    speed: float,
+    *,
+    sleeper_spacing: float,
+    damping_model: DampingModel = "constant_ratio",
+    tolerance: float = 0.005,
+    settings: SolverSettings | None = None,
+    max_iterations: int = 10,
+) -> tuple[int, int]:
+    """N1 and N3 [-] for a hotspot of degraded supports with stiffness ratios ``ratios``.
+
+    The convergence criterion of §3.2 in [1]: the influence of the non-uniformity has
+    vanished at both extremities of the period, i.e. E at the first and the last support is
+    within ``tolerance`` of the uniform-track value. Starting from :func:`_initial_lengths`,
+    N3 grows (x1.4) while the last support fails, then N1 while the first one fails.
+    Raises :class:`ConvergenceWarning` and returns the last lengths if ``max_iterations``
+    does not suffice.
+    """
+    settings = settings or SolverSettings(harmonics=1, tolerance=tolerance)
+    n1, n3 = _initial_lengths(speed)
+    base = Track(rail, sleeper_spacing, (nominal,), nominal)
+    e_uni = float(solve(base, wheel, speed, settings, _with_uniform=False).energy[0])
+    for _ in range(max_iterations):
+        track = hotspot_track(rail, nominal, ratios, n1, n3, sleeper_spacing, damping_model)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            energy = solve(track, wheel, speed, settings, _with_uniform=False).energy
+        dev = np.abs(energy - e_uni) / e_uni
+        if dev[-1] > tolerance:
+            n3 = int(math.ceil(1.4 * n3))
+        elif dev[0] > tolerance:
+            n1 = int(math.ceil(1.4 * n1))
+        else:
+            return n1, n3
+    warnings.warn(
+        f"N1/N3 calibration did not converge in {max_iterations} steps at {speed * 3.6:.0f} km/h; "
+        f"using N1={n1}, N3={n3}",
+        ConvergenceWarning,
+        stacklevel=2,
+    )
+    return n1, n3
+
+
+def solve_hotspot(
+    rail: Rail,
+    nominal: Support,
+    ratios: Sequence[float],
+    wheel: Wheel,
+    speed: float,
+    *,
+    sleeper_spacing: float,
+    n1: int | None = None,
+    n3: int | None = None,
+    damping_model: DampingModel = "constant_ratio",
+    settings: SolverSettings | None = None,
+) -> Result:
+    """Solve the period N1 nominal + degraded (``ratios``) + N3 nominal supports; N1/N3 left
+    as ``None`` are chosen by :func:`calibrate_section_lengths`."""
+    settings = settings or SolverSettings()
+    if n1 is None or n3 is None:
+        c1, c3 = calibrate_section_lengths(
+            rail, nominal, ratios, wheel, speed,
+            sleeper_spacing=sleeper_spacing, damping_model=damping_model, tolerance=settings.tolerance,
+        )
+        n1 = c1 if n1 is None else n1
+        n3 = c3 if n3 is None else n3
+    track = hotspot_track(rail, nominal, ratios, n1, n3, sleeper_spacing, damping_model)
+    return solve(track, wheel, speed, settings)
+
+
+# --------------------------------------------------------------------------------------
+# Stationary receptance
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Receptance:
+    """Stationary point receptance of the rail, alpha = w / F [m/N] (complex), of a periodic
+    track, uniform or not.
+
+    Attributes
+    ----------
+    frequency : ndarray
+        f [Hz].
+    receptance : ndarray
+        alpha(f) [m/N], displacement (downward) per unit downward harmonic force at x0.
+    position : float
+        x0 [m] within the period (support i at i l_s).
+    peaks_Hz : ndarray
+        Frequencies of the local maxima of |alpha| [Hz], ascending.
+    """
+
+    frequency: np.ndarray
+    receptance: np.ndarray
+    position: float
+    peaks_Hz: np.ndarray
+
+
+def receptance(
+    track: Track,
+    frequencies: np.ndarray,
+    *,
+    support: int | None = None,
+    midspan: bool = False,
+    sleeper_harmonics: int = 8,
+    rtol: float = 1e-4,
+) -> Receptance:
+    """Rail receptance at support ``support`` (default: the first degraded one, else 0), or
+    halfway between it and the next with ``midspan``.
+
+    A stationary harmonic point force F exp(j w t) at x0 on the l*-periodic track is written
+    as a Bloch-wave integral over kappa in [-pi/l*, pi/l*]: for each kappa the rail solves
+    CO(w, kappa) W = P (the matrix of Eq. 26 with omega/v replaced by kappa) with
+    P_n = exp(-j 2 pi n x0 / l*) / l*, and alpha = (l*/2pi) int sum_n W_n exp(j 2 pi n x0/l*)
+    d kappa. Harmonic truncation error falls like 1/Nt; nh = 8 keeps it below ~0.3 %.
+    """
+    from scipy.signal import find_peaks
+
+    N = track.n_supports
+    if support is None:
+        support = min(track.degraded) if track.degraded else 0
+    if not 0 <= support < N:
+        raise ParameterError("support", f"must be in 0..{N - 1}, got {support}")
+    freqs = np.asarray(frequencies, dtype=float)
+    if np.any(~np.isfinite(freqs)) or np.any(freqs <= 0):
+        raise ParameterError("frequency", "frequencies must be finite and > 0 Hz")
+    lstar = track.period_length
+    x0 = (support + (0.5 if midspan else 0.0)) * track.sleeper_spacing
+    nt = harmonic_count(N, sleeper_harmonics)
+    kern = _StructuredKernel(track, nt, None)
+    n = kern.lay.n
+    p = np.exp(-2j * np.pi * n * x0 / lstar) / lstar
+    half = np.pi / lstar
+    fmap = quad.FrequencyMap(2.0 * half)
+    panels = np.stack([np.linspace(0, 1, 9)[:-1], np.linspace(0, 1, 9)[1:]], axis=1)
+    out = np.empty(freqs.size, dtype=complex)
+    for j, f in enumerate(freqs):
+        w = 2.0 * np.pi * f
+
+        def integrand(x: np.ndarray, w: float = w) -> np.ndarray:
+            kappa = x - half
+            u = kern.apply(np.full(x.size, w), kappa, p)
+            val = (u * np.conj(p)[None, :]).sum(axis=1) * lstar
+            return np.stack([val.real, val.imag], axis=1)
+
+        val, _, _ = quad.adaptive(integrand, panels, fmap, rtol, per_component=False)
+        out[j] = (val[0] + 1j * val[1]) * lstar / (2.0 * np.pi)
+    mag = np.abs(out)
+    idx, _ = find_peaks(mag)
+    return Receptance(freqs, out, x0, freqs[idx])
