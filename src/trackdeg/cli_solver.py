@@ -1,0 +1,109 @@
+"""``trackdeg solve`` and ``trackdeg receptance``: the physics core on one case file."""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+
+from trackdeg.cli import app, fail
+from trackdeg.errors import CaseFileError, ConvergenceWarning, ParameterError
+
+CaseArg = Annotated[Path, typer.Argument(help="Case file (JSON, schemas/v1/case.schema.json).")]
+
+
+def _load(path: Path):  # noqa: ANN202 - returns trackdeg.case.Case
+    from trackdeg.case import load_case
+
+    try:
+        return load_case(path)
+    except CaseFileError as exc:
+        raise fail(str(exc)) from exc
+
+
+@app.command()
+def solve(
+    case: CaseArg,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+) -> None:
+    """Energy dissipated in each ballast damper per wheel passage, and the indicators."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from trackdeg.model import solve as solve_case
+
+    c = _load(case)
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", ConvergenceWarning)
+            result = solve_case(c.track, c.wheel, c.speed, c.settings)
+    except ParameterError as exc:
+        key = "speed_kmh" if exc.parameter == "speed" else exc.parameter
+        raise fail(f"{case}: {key}: {exc.problem}") from exc
+    for w in caught:
+        typer.echo(f"warning: {w.message}", err=True)
+    if as_json:
+        typer.echo(json.dumps(result.to_dict(), indent=2))
+        return
+    console = Console()
+    table = Table(title=f"{case.name}: {c.speed * 3.6:.0f} km/h, N = {c.track.n_supports}")
+    table.add_column("support", justify="right")
+    table.add_column("k_b [MN/m]", justify="right")
+    table.add_column("E [J]", justify="right")
+    table.add_column("DD [J]", justify="right")
+    for i, e in enumerate(result.energy):
+        dd = f"{result.dd[i]:+.4f}" if i < result.dd.size else ""
+        mark = " *" if i in c.track.degraded else ""
+        table.add_row(f"{i}{mark}", f"{c.track.supports[i].ballast_stiffness / 1e6:.1f}", f"{e:.4f}", dd)
+    console.print(table)
+    console.print(
+        f"RMS {result.rms:.4f} J   RMS(DD) {result.rms_dd:.4f} J   MDD {result.mdd:.4f} J at DD index "
+        f"{result.mdd_index}   uniform E {result.uniform_energy:.4f} J"
+    )
+    status = "converged" if result.converged else "NOT CONVERGED"
+    console.print(f"{status}: error estimate {result.error_estimate:.2g} (tolerance {c.settings.tolerance:g}); "
+                  f"nh = {result.settings['sleeper_harmonics']}, Nt = {result.settings['harmonics_nt']}")
+
+
+@app.command()
+def receptance(
+    case: CaseArg,
+    support: Annotated[
+        int | None, typer.Option(help="Support index in the period (default: first degraded, else 0).")
+    ] = None,
+    midspan: Annotated[bool, typer.Option("--midspan", help="Halfway between the support and the next.")] = False,
+    fmin: Annotated[float, typer.Option(help="Lowest frequency [Hz].")] = 5.0,
+    fmax: Annotated[float, typer.Option(help="Highest frequency [Hz].")] = 2500.0,
+    points: Annotated[int, typer.Option(help="Number of frequencies (log-spaced).")] = 400,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+) -> None:
+    """Stationary rail receptance (displacement / force) of the case's track period."""
+    from trackdeg.model import receptance as track_receptance
+
+    c = _load(case)
+    if not 0 < fmin < fmax:
+        raise fail(f"--fmin/--fmax: need 0 < fmin < fmax, got {fmin}, {fmax}")
+    if points < 2:
+        raise fail(f"--points: need at least 2, got {points}")
+    try:
+        r = track_receptance(c.track, np.geomspace(fmin, fmax, points), support=support, midspan=midspan)
+    except ParameterError as exc:
+        raise fail(f"{case}: --{exc.parameter}: {exc.problem}") from exc
+    if as_json:
+        out = {
+            "frequency_Hz": r.frequency.tolist(),
+            "receptance_re_m_per_N": r.receptance.real.tolist(),
+            "receptance_im_m_per_N": r.receptance.imag.tolist(),
+            "peaks_Hz": r.peaks_Hz.tolist(),
+            "position_m": r.position,
+        }
+        typer.echo(json.dumps(out))
+        return
+    typer.echo(f"receptance at x = {r.position:.3f} m of the period; peaks of |alpha|:")
+    for f in r.peaks_Hz:
+        i = int(np.argmin(np.abs(r.frequency - f)))
+        typer.echo(f"  {f:8.1f} Hz   |alpha| = {abs(r.receptance[i]):.3e} m/N")
