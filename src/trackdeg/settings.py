@@ -1,0 +1,85 @@
+"""The one place trackdeg reads its configuration from the environment.
+
+Every setting is a field of :class:`Settings`, read from ``TRACKDEG_<FIELD>`` environment
+variables (``TRACKDEG_DB_URL``, ``TRACKDEG_OUT_DIR``, ...). No other module reads
+``os.environ`` for these; they call :func:`get_settings` (or :func:`resolve_db_url` for the
+database URL, where a command-line ``--db`` wins).
+
+:func:`mask_url` renders a database URL with its password hidden; use it for every URL that
+goes into a log line or an error message.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+#: The embedded default store: a SQLite file in the working directory, no server needed.
+DEFAULT_DB_URL = "sqlite:///trackdeg.db"
+
+#: What :func:`mask_url` puts in place of a password.
+PASSWORD_MASK = "***"
+
+# user:password@ in a URL that SQLAlchemy cannot parse (fallback of mask_url).
+_USERINFO_PASSWORD = re.compile(r"(?P<head>//[^/:@]*):(?P<password>[^@/]*)@")
+
+
+class Settings(BaseSettings):
+    """trackdeg's settings, each from ``TRACKDEG_<NAME>`` (case-insensitive) or its default.
+
+    Attributes
+    ----------
+    db_url : str
+        SQLAlchemy URL of the hotspot store, e.g. ``sqlite:///trackdeg.db`` (default) or
+        ``postgresql+psycopg://user:password@host:5432/trackdeg``.
+    out_dir : Path
+        Folder for reports and recordings [default ``out``].
+    dask_address : str or None
+        Address of a Dask scheduler (``tcp://host:8786``); ``None`` runs locally.
+    db_busy_timeout_s : float
+        How long a SQLite writer waits for another writer's lock [s].
+    db_connect_timeout_s : int
+        How long to wait for a PostgreSQL server to answer [s].
+    test_pg_url : str or None
+        PostgreSQL server URL for the store tests and benchmark (``TRACKDEG_TEST_PG_URL``).
+    """
+
+    model_config = SettingsConfigDict(env_prefix="TRACKDEG_", extra="ignore")
+
+    db_url: str = DEFAULT_DB_URL
+    out_dir: Path = Path("out")
+    dask_address: str | None = None
+    db_busy_timeout_s: float = 30.0
+    db_connect_timeout_s: int = 10
+    test_pg_url: str | None = None
+
+
+def get_settings() -> Settings:
+    """The settings as the environment gives them now (read afresh on every call)."""
+    return Settings()
+
+
+def resolve_db_url(cli_value: str | None = None) -> str:
+    """The store URL: ``cli_value`` (``--db``) if given, else ``TRACKDEG_DB_URL``, else
+    :data:`DEFAULT_DB_URL`."""
+    if cli_value:
+        return cli_value
+    return get_settings().db_url
+
+
+def mask_url(url: object) -> str:
+    """``url`` (a string or :class:`sqlalchemy.engine.URL`) as text with its password replaced
+    by ``***``; safe for logs and error messages, also for strings that are not valid URLs."""
+    from sqlalchemy.engine import URL, make_url
+    from sqlalchemy.exc import ArgumentError
+
+    if isinstance(url, URL):
+        return url.render_as_string(hide_password=True)
+    text = str(url)
+    try:
+        parsed = make_url(text)
+    except (ArgumentError, ValueError):
+        return _USERINFO_PASSWORD.sub(rf"\g<head>:{PASSWORD_MASK}@", text)
+    return parsed.render_as_string(hide_password=True)
