@@ -1,0 +1,161 @@
+"""Ranking hotspots by their expected yearly differential dissipation (pure functions).
+
+A hotspot is evaluated once per traffic class that runs on its track. The maximum differential
+dissipation MDD [J per axle passage] of one class, times that class's axle passages per year,
+is the class's yearly contribution; the hotspot's score is the sum over its classes:
+
+    score_J_per_year = sum_c MDD_c * axles_per_day_c * 365          [J/yr]
+
+The RMS-based score replaces MDD_c by RMS(DD)_c, the root mean square of the differential
+dissipation over the supports of the period (a measure of the whole section rather than its
+worst support):
+
+    score_rms_J_per_year = sum_c RMS(DD)_c * axles_per_day_c * 365  [J/yr]
+
+``worst_traffic`` is the class with the largest yearly MDD contribution (ties: the class name
+first in alphabetical order) and ``worst_mdd_J`` that class's MDD per passage.
+
+Hotspots are ranked 1, 2, ... by descending score, within the whole run (the network of the run,
+``rank``), within their line (``rank_in_line``) and within their track (``rank_in_track``).
+Equal scores are ordered by the hotspot key, so ranks are always 1..n without gaps or ties.
+
+Nothing here touches a database; :mod:`trackdeg.store` applies :func:`rank_hotspots` before
+it writes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+from trackdeg.errors import ParameterError
+
+#: Days per year used to turn axle passages per day into passages per year [d/yr].
+DAYS_PER_YEAR = 365
+
+
+@dataclass(frozen=True)
+class TrafficLoad:
+    """One evaluation as the ranking sees it: a hotspot under one traffic class.
+
+    Attributes
+    ----------
+    hotspot : str
+        Key of the hotspot (unique within the run).
+    line_id, track : str
+        Where the hotspot lies.
+    traffic : str
+        Traffic class name.
+    mdd_J : float
+        Maximum differential dissipation per axle passage [J].
+    rms_dd_J : float
+        RMS over the supports of the differential dissipation per axle passage [J].
+    axles_per_day : float
+        Axle passages of this class per day [1/d].
+    """
+
+    hotspot: str
+    line_id: str
+    track: str
+    traffic: str
+    mdd_J: float
+    rms_dd_J: float
+    axles_per_day: float
+
+    def __post_init__(self) -> None:
+        for name in ("mdd_J", "rms_dd_J", "axles_per_day"):
+            value = getattr(self, name)
+            if not math.isfinite(value):
+                raise ParameterError(name, f"must be finite, got {value!r} ({self.hotspot}, {self.traffic})")
+        if self.axles_per_day < 0.0:
+            raise ParameterError("axles_per_day", f"must be >= 0, got {self.axles_per_day!r}")
+
+
+@dataclass(frozen=True)
+class HotspotScore:
+    """The ranking of one hotspot (see the module docstring for the definitions).
+
+    Attributes
+    ----------
+    hotspot, line_id, track : str
+    score_J_per_year : float
+        Sum over classes of MDD x axle passages per year [J/yr].
+    score_rms_J_per_year : float
+        Sum over classes of RMS(DD) x axle passages per year [J/yr].
+    worst_traffic : str
+        Class with the largest yearly MDD contribution.
+    worst_mdd_J : float
+        MDD per axle passage of ``worst_traffic`` [J].
+    rank, rank_in_line, rank_in_track : int
+        1 = highest score, within the run, the line and the track.
+    """
+
+    hotspot: str
+    line_id: str
+    track: str
+    score_J_per_year: float
+    score_rms_J_per_year: float
+    worst_traffic: str
+    worst_mdd_J: float
+    rank: int
+    rank_in_line: int
+    rank_in_track: int
+
+
+def annual_energy(energy_per_passage_J: float, axles_per_day: float) -> float:
+    """Energy per year [J/yr] of ``energy_per_passage_J`` [J] dissipated at every one of
+    ``axles_per_day`` [1/d] axle passages: E * n * 365."""
+    return energy_per_passage_J * axles_per_day * DAYS_PER_YEAR
+
+
+def rank_hotspots(loads: Iterable[TrafficLoad]) -> list[HotspotScore]:
+    """Score and rank the hotspots of ``loads``; returns one :class:`HotspotScore` per hotspot,
+    ordered by ``rank``.
+
+    Raises :class:`~trackdeg.errors.ParameterError` if a hotspot has the same traffic class
+    twice or appears under two different tracks.
+    """
+    by_hotspot: dict[str, list[TrafficLoad]] = defaultdict(list)
+    for load in loads:
+        by_hotspot[load.hotspot].append(load)
+
+    partial: list[tuple[str, str, str, float, float, str, float]] = []
+    for key, group in by_hotspot.items():
+        places = {(g.line_id, g.track) for g in group}
+        if len(places) != 1:
+            raise ParameterError("hotspot", f"{key!r} appears on several tracks: {sorted(places)}")
+        classes = [g.traffic for g in group]
+        if len(set(classes)) != len(classes):
+            raise ParameterError("traffic", f"hotspot {key!r} has a traffic class twice: {sorted(classes)}")
+        contributions = [(annual_energy(g.mdd_J, g.axles_per_day), g) for g in group]
+        score = math.fsum(c for c, _ in contributions)
+        score_rms = math.fsum(annual_energy(g.rms_dd_J, g.axles_per_day) for g in group)
+        # Largest contribution; among equals, the alphabetically first class.
+        _, worst = min(contributions, key=lambda cg: (-cg[0], cg[1].traffic))
+        line_id, track = places.pop()
+        partial.append((key, line_id, track, score, score_rms, worst.traffic, worst.mdd_J))
+
+    partial.sort(key=lambda p: (-p[3], p[0]))
+    in_line: dict[str, int] = defaultdict(int)
+    in_track: dict[tuple[str, str], int] = defaultdict(int)
+    scores: list[HotspotScore] = []
+    for rank, (key, line_id, track, score, score_rms, worst, worst_mdd) in enumerate(partial, start=1):
+        in_line[line_id] += 1
+        in_track[(line_id, track)] += 1
+        scores.append(
+            HotspotScore(
+                hotspot=key,
+                line_id=line_id,
+                track=track,
+                score_J_per_year=score,
+                score_rms_J_per_year=score_rms,
+                worst_traffic=worst,
+                worst_mdd_J=worst_mdd,
+                rank=rank,
+                rank_in_line=in_line[line_id],
+                rank_in_track=in_track[(line_id, track)],
+            )
+        )
+    return scores
