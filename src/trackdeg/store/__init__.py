@@ -1,0 +1,54 @@
+"""The hotspot store: runs, tracks, hotspots, evaluations, dissipation profiles and rankings in
+SQLite (default, embedded) or PostgreSQL, with packaged Alembic migrations.
+
+Write API (the pipeline): :func:`write_run` with :class:`RunInput`, :class:`TrackSummaryInput`,
+:class:`HotspotInput`, :class:`EvaluationInput`; returns :class:`RunOutcome`.
+Read API: :func:`hotspots` (the ``hotspot_ranking`` view as a DataFrame), :func:`runs`.
+Schema: :func:`upgrade`, :func:`downgrade`. See ``docs/STORE.md``.
+
+Importing this package imports SQLAlchemy and pandas; the solver never imports it.
+"""
+
+from trackdeg.store.errors import (
+    RunNotFoundError,
+    StoreConnectionError,
+    StoreError,
+    StoreInputError,
+    StoreSchemaError,
+    StoreURLError,
+)
+from trackdeg.store.inputs import (
+    EvaluationInput,
+    HotspotInput,
+    RunInput,
+    RunOutcome,
+    TrackSummaryInput,
+    compute_run_key,
+)
+from trackdeg.store.migrate import downgrade, head_revision, upgrade
+from trackdeg.store.models import HOTSPOT_RANKING_COLUMNS, HOTSPOT_RANKING_VIEW
+from trackdeg.store.read import hotspots, runs
+from trackdeg.store.write import write_run
+
+__all__ = [
+    "HOTSPOT_RANKING_COLUMNS",
+    "HOTSPOT_RANKING_VIEW",
+    "EvaluationInput",
+    "HotspotInput",
+    "RunInput",
+    "RunNotFoundError",
+    "RunOutcome",
+    "StoreConnectionError",
+    "StoreError",
+    "StoreInputError",
+    "StoreSchemaError",
+    "StoreURLError",
+    "TrackSummaryInput",
+    "compute_run_key",
+    "downgrade",
+    "head_revision",
+    "hotspots",
+    "runs",
+    "upgrade",
+    "write_run",
+]

@@ -1,0 +1,366 @@
+"""What the pipeline hands to :func:`trackdeg.store.write_run`: frozen, validated dataclasses.
+
+Units are in the field names (see :mod:`trackdeg.store.models`). Sequences (profiles, r
+values) may be given as lists, tuples or numpy arrays; they are stored as tuples of Python
+floats/ints. A non-finite number or an inconsistent length raises :class:`StoreInputError`
+naming the field.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import datetime
+from typing import Any, Literal
+
+from trackdeg.store.errors import StoreInputError
+
+Direction = Literal["increasing", "decreasing"]
+
+
+def _floats(owner: str, name: str, values: Sequence[float] | Any) -> tuple[float, ...]:
+    out = tuple(float(v) for v in values)
+    for i, v in enumerate(out):
+        if not math.isfinite(v):
+            raise StoreInputError(f"{owner}: {name}[{i}] must be finite, got {v!r}")
+    return out
+
+
+def _finite(owner: str, name: str, value: float, *, minimum: float | None = None) -> None:
+    if not math.isfinite(value):
+        raise StoreInputError(f"{owner}: {name} must be finite, got {value!r}")
+    if minimum is not None and value < minimum:
+        raise StoreInputError(f"{owner}: {name} must be >= {minimum}, got {value!r}")
+
+
+def canonical_json(value: Any) -> str:
+    """``value`` as canonical JSON (sorted keys, no spaces, no NaN): the text that is hashed."""
+    try:
+        return json.dumps(value, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    except (TypeError, ValueError) as err:
+        raise StoreInputError(f"not JSON-serialisable (finite numbers, str, lists, dicts): {err}") from err
+
+
+def compute_run_key(input_hashes: Mapping[str, str], parameters: Mapping[str, Any], solver_version: str) -> str:
+    """The run key: SHA-256 (hex) of the canonical JSON of the inputs' content hashes, the
+    parameters and the solver version. Equal inputs + parameters + solver version give the
+    same key, whatever the order of the mappings' keys."""
+    payload = {
+        "input_hashes": dict(input_hashes),
+        "parameters": dict(parameters),
+        "solver_version": solver_version,
+    }
+    return hashlib.sha256(canonical_json(payload).encode("utf-8")).hexdigest()
+
+
+@dataclass(frozen=True)
+class RunInput:
+    """Identity and provenance of a run.
+
+    Attributes
+    ----------
+    input_hashes : Mapping[str, str]
+        Content hash (e.g. SHA-256 hex) of every input, by input name (``{"network": ...,
+        "traffic": ...}``).
+    parameters : Mapping[str, Any]
+        Every parameter that changes the results (JSON-serialisable).
+    solver_version : str
+        Version of the solver that produced the results (``trackdeg.__version__``).
+    started_at, finished_at : datetime or None
+        When the pipeline run started and finished (timezone-aware, UTC preferred).
+    timings : Mapping[str, float]
+        Durations of the pipeline's stages [s], e.g. ``{"sections_s": 1.2, "solve_s": 340.0}``.
+    label : str or None
+        Free text for people; not part of the run key.
+
+    The run key (:attr:`run_key`) depends on ``input_hashes``, ``parameters`` and
+    ``solver_version`` only.
+    """
+
+    input_hashes: Mapping[str, str]
+    parameters: Mapping[str, Any]
+    solver_version: str
+    started_at: datetime | None = None
+    finished_at: datetime | None = None
+    timings: Mapping[str, float] = field(default_factory=dict)
+    label: str | None = None
+
+    def __post_init__(self) -> None:
+        if not self.input_hashes:
+            raise StoreInputError("run: input_hashes must name at least one input")
+        if not self.solver_version:
+            raise StoreInputError("run: solver_version must not be empty")
+        object.__setattr__(self, "input_hashes", {str(k): str(v) for k, v in self.input_hashes.items()})
+        object.__setattr__(self, "parameters", json.loads(canonical_json(dict(self.parameters))))
+        timings = {str(k): float(v) for k, v in self.timings.items()}
+        for k, v in timings.items():
+            _finite("run", f"timings[{k!r}]", v, minimum=0.0)
+        object.__setattr__(self, "timings", timings)
+
+    @property
+    def run_key(self) -> str:
+        """See :func:`compute_run_key`."""
+        return compute_run_key(self.input_hashes, self.parameters, self.solver_version)
+
+
+@dataclass(frozen=True)
+class TrackSummaryInput:
+    """One track of one line: summary and per-sleeper support stiffness profile.
+
+    Attributes
+    ----------
+    line_id, track : str
+        Line and track identifiers as in the input.
+    length_m : float
+        Length of the track section [m].
+    n_sleepers : int
+        Number of sleepers (supports) [-].
+    stiffness_mean_MN_per_m : float
+        Mean support stiffness [MN/m].
+    stiffness_cov : float
+        Coefficient of variation (std / mean) of the support stiffness [-].
+    share_degraded : float
+        Share of the length on degraded supports, 0..1 [-].
+    profile_chainage_m, profile_stiffness_MN_per_m : sequences of float
+        Chainage [m] and support stiffness [MN/m] of every sleeper (equal length); the store
+        decimates long profiles (see :func:`trackdeg.store.write.decimate_profile`).
+    """
+
+    line_id: str
+    track: str
+    length_m: float
+    n_sleepers: int
+    stiffness_mean_MN_per_m: float
+    stiffness_cov: float
+    share_degraded: float
+    profile_chainage_m: Sequence[float] = ()
+    profile_stiffness_MN_per_m: Sequence[float] = ()
+
+    def __post_init__(self) -> None:
+        owner = f"track {self.line_id}/{self.track}"
+        _finite(owner, "length_m", self.length_m, minimum=0.0)
+        _finite(owner, "stiffness_mean_MN_per_m", self.stiffness_mean_MN_per_m, minimum=0.0)
+        _finite(owner, "stiffness_cov", self.stiffness_cov, minimum=0.0)
+        _finite(owner, "share_degraded", self.share_degraded, minimum=0.0)
+        if self.share_degraded > 1.0:
+            raise StoreInputError(f"{owner}: share_degraded must be <= 1, got {self.share_degraded!r}")
+        if self.n_sleepers < 0:
+            raise StoreInputError(f"{owner}: n_sleepers must be >= 0, got {self.n_sleepers!r}")
+        chainage = _floats(owner, "profile_chainage_m", self.profile_chainage_m)
+        stiffness = _floats(owner, "profile_stiffness_MN_per_m", self.profile_stiffness_MN_per_m)
+        if len(chainage) != len(stiffness):
+            raise StoreInputError(
+                f"{owner}: profile_chainage_m has {len(chainage)} values, profile_stiffness_MN_per_m {len(stiffness)}"
+            )
+        object.__setattr__(self, "profile_chainage_m", chainage)
+        object.__setattr__(self, "profile_stiffness_MN_per_m", stiffness)
+
+    @classmethod
+    def from_profile(
+        cls,
+        line_id: str,
+        track: str,
+        chainage_m: Sequence[float],
+        stiffness_MN_per_m: Sequence[float],
+        degraded: Sequence[bool],
+        sleeper_spacing_m: float,
+    ) -> TrackSummaryInput:
+        """The summary of a per-sleeper profile: length = n sleepers x spacing, mean and CoV of
+        the stiffness, share of sleepers flagged ``degraded`` (= share of the length, sleepers
+        being equally spaced)."""
+        k = _floats(f"track {line_id}/{track}", "stiffness_MN_per_m", stiffness_MN_per_m)
+        flags = [bool(d) for d in degraded]
+        if len(flags) != len(k) or not k:
+            raise StoreInputError(
+                f"track {line_id}/{track}: need equally long, non-empty stiffness and degraded "
+                f"profiles, got {len(k)} and {len(flags)}"
+            )
+        mean = math.fsum(k) / len(k)
+        std = math.sqrt(math.fsum((v - mean) ** 2 for v in k) / len(k))
+        return cls(
+            line_id=line_id,
+            track=track,
+            length_m=len(k) * sleeper_spacing_m,
+            n_sleepers=len(k),
+            stiffness_mean_MN_per_m=mean,
+            stiffness_cov=std / mean if mean > 0.0 else 0.0,
+            share_degraded=sum(flags) / len(flags),
+            profile_chainage_m=chainage_m,
+            profile_stiffness_MN_per_m=k,
+        )
+
+
+@dataclass(frozen=True)
+class HotspotInput:
+    """One hotspot section: N1 nominal, N2 degraded, N3 nominal supports.
+
+    Attributes
+    ----------
+    key : str
+        Identifier of the hotspot, unique within the run (evaluations refer to it).
+    line_id, track : str
+        The track it lies on (must have a :class:`TrackSummaryInput`).
+    first_sleeper, last_sleeper : int
+        The first and last degraded sleeper, numbered as in the input file.
+    chainage_m : float
+        Chainage of ``first_sleeper`` [m].
+    n1, n2, n3 : int
+        Supports before, in and after the degraded zone in the model's period [-].
+    r_values : sequence of float
+        Ballast stiffness ratio of each degraded support (length n2) [-].
+    baseline_stiffness_MN_per_m : float
+        Support stiffness of the surrounding (nominal) track [MN/m].
+    direction : "increasing" or "decreasing"
+        Direction of travel relative to chainage.
+    """
+
+    key: str
+    line_id: str
+    track: str
+    first_sleeper: int
+    last_sleeper: int
+    chainage_m: float
+    n1: int
+    n2: int
+    n3: int
+    r_values: Sequence[float]
+    baseline_stiffness_MN_per_m: float
+    direction: Direction = "increasing"
+
+    def __post_init__(self) -> None:
+        owner = f"hotspot {self.key!r}"
+        r = _floats(owner, "r_values", self.r_values)
+        if self.n2 < 1 or self.n1 < 0 or self.n3 < 0:
+            raise StoreInputError(f"{owner}: need n2 >= 1, n1 >= 0, n3 >= 0, got {self.n1}/{self.n2}/{self.n3}")
+        if len(r) != self.n2:
+            raise StoreInputError(f"{owner}: r_values has {len(r)} values, n2 = {self.n2}")
+        if self.last_sleeper < self.first_sleeper:
+            raise StoreInputError(f"{owner}: last_sleeper {self.last_sleeper} < first_sleeper {self.first_sleeper}")
+        if self.direction not in ("increasing", "decreasing"):
+            raise StoreInputError(f"{owner}: direction {self.direction!r}; valid: increasing, decreasing")
+        _finite(owner, "chainage_m", self.chainage_m)
+        _finite(owner, "baseline_stiffness_MN_per_m", self.baseline_stiffness_MN_per_m, minimum=0.0)
+        object.__setattr__(self, "r_values", r)
+
+    @property
+    def min_r(self) -> float:
+        """The smallest r of the degraded supports [-]."""
+        return min(self.r_values)
+
+
+@dataclass(frozen=True)
+class EvaluationInput:
+    """One hotspot under one traffic class, with its per-support dissipation profile.
+
+    Energies are per axle passage [J]. The profile lists (``sleepers``, ``chainage_m``,
+    ``energy_J``, ``dd_J``) have one entry per support of the period (N1 + N2 + N3), in the
+    direction of travel.
+
+    Attributes
+    ----------
+    hotspot : str
+        :attr:`HotspotInput.key` of the hotspot.
+    traffic : str
+        Traffic class name (unique per hotspot).
+    speed_kmh, unsprung_mass_kg, wheel_load_kN : float
+        The class's speed [km/h], unsprung mass [kg] and static wheel load [kN].
+    axles_per_day : float
+        Axle passages of this class per day on the hotspot's track [1/d].
+    rms_J : float
+        RMS over the supports of the dissipated energy E_i [J].
+    mdd_J : float
+        Maximum differential dissipation max_i DD_i [J].
+    mdd_index : int
+        Index in the profile lists of the support where the MDD occurs [-].
+    rms_dd_J : float
+        RMS over the supports of DD_i [J].
+    dd_degraded_J : float
+        DD at the degraded support [J].
+    uniform_energy_J : float
+        Energy per support of the uniform (nominal) track [J].
+    converged : bool
+        Whether the solver reached its requested tolerance.
+    achieved_tolerance : float
+        The solver's achieved relative error estimate [-].
+    sleepers : sequence of int
+        Sleeper number of each support, as in the input file.
+    chainage_m : sequence of float
+        Chainage of each support [m].
+    energy_J, dd_J : sequences of float
+        E_i and DD_i = E_i - uniform_energy_J of each support [J].
+    """
+
+    hotspot: str
+    traffic: str
+    speed_kmh: float
+    unsprung_mass_kg: float
+    wheel_load_kN: float
+    axles_per_day: float
+    rms_J: float
+    mdd_J: float
+    mdd_index: int
+    rms_dd_J: float
+    dd_degraded_J: float
+    uniform_energy_J: float
+    converged: bool
+    achieved_tolerance: float
+    sleepers: Sequence[int]
+    chainage_m: Sequence[float]
+    energy_J: Sequence[float]
+    dd_J: Sequence[float]
+
+    def __post_init__(self) -> None:
+        owner = f"evaluation {self.hotspot!r}/{self.traffic!r}"
+        for name in ("speed_kmh", "unsprung_mass_kg", "wheel_load_kN", "axles_per_day"):
+            _finite(owner, name, getattr(self, name), minimum=0.0)
+        for name in ("rms_J", "mdd_J", "rms_dd_J", "dd_degraded_J", "uniform_energy_J"):
+            _finite(owner, name, getattr(self, name))
+        _finite(owner, "achieved_tolerance", self.achieved_tolerance, minimum=0.0)
+        sleepers = tuple(int(s) for s in self.sleepers)
+        profiles = {
+            "chainage_m": _floats(owner, "chainage_m", self.chainage_m),
+            "energy_J": _floats(owner, "energy_J", self.energy_J),
+            "dd_J": _floats(owner, "dd_J", self.dd_J),
+        }
+        lengths = {name: len(v) for name, v in profiles.items()} | {"sleepers": len(sleepers)}
+        if len(set(lengths.values())) != 1 or not sleepers:
+            raise StoreInputError(f"{owner}: profile lists must be non-empty and equally long, got {lengths}")
+        if not 0 <= self.mdd_index < len(sleepers):
+            raise StoreInputError(f"{owner}: mdd_index {self.mdd_index} outside the {len(sleepers)} supports")
+        object.__setattr__(self, "sleepers", sleepers)
+        object.__setattr__(self, "converged", bool(self.converged))
+        for name, values in profiles.items():
+            object.__setattr__(self, name, values)
+
+    @property
+    def mdd_sleeper(self) -> int:
+        """Sleeper number (as in the input) where the MDD occurs."""
+        return self.sleepers[self.mdd_index]
+
+    @property
+    def mdd_chainage_m(self) -> float:
+        """Chainage where the MDD occurs [m]."""
+        return self.chainage_m[self.mdd_index]
+
+
+@dataclass(frozen=True)
+class RunOutcome:
+    """What :func:`trackdeg.store.write_run` did.
+
+    Attributes
+    ----------
+    run_id : int
+        Id of the run in the store (new or existing).
+    run_key : str
+        The run key (see :func:`compute_run_key`).
+    created : bool
+        True if this call wrote the run; False if a complete run with the same key was there
+        already (nothing was written).
+    """
+
+    run_id: int
+    run_key: str
+    created: bool

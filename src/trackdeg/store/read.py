@@ -1,0 +1,182 @@
+"""Reading the store: the ranked hotspots (from the ``hotspot_ranking`` view), the runs, and
+what the report needs. Only complete runs are ever returned.
+
+A run is named by its integer id or by its run key (the full key or a unique prefix of at
+least :data:`MIN_KEY_PREFIX` characters); ``None`` means the latest complete run.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+from datetime import UTC, datetime
+from typing import Any
+
+import pandas as pd
+from sqlalchemy import select, text
+from sqlalchemy.engine import URL, Connection
+
+from trackdeg.store.engine import create_store_engine, open_connection, parse_url, require_existing_sqlite_file
+from trackdeg.store.errors import RunNotFoundError
+from trackdeg.store.migrate import require_current_schema
+from trackdeg.store.models import (
+    HOTSPOT_RANKING_COLUMNS,
+    HOTSPOT_RANKING_VIEW,
+    STATUS_COMPLETE,
+    EvaluationProfileRow,
+    EvaluationRow,
+    Run,
+    TrackRow,
+)
+
+#: Shortest run-key prefix accepted as a run name.
+MIN_KEY_PREFIX = 6
+
+RunRef = int | str | None
+
+#: Columns of :func:`runs`.
+RUNS_COLUMNS = (
+    "run_id",
+    "run_key",
+    "status",
+    "label",
+    "solver_version",
+    "started_at",
+    "finished_at",
+    "duration_s",
+    "written_at",
+    "write_s",
+    "n_tracks",
+    "n_hotspots",
+    "n_evaluations",
+)
+
+
+@contextmanager
+def reading(url: str | URL) -> Iterator[Connection]:
+    """A connection to an existing store at the current schema revision (else
+    :class:`StoreSchemaError`)."""
+    parsed = parse_url(url)
+    require_existing_sqlite_file(parsed)
+    with open_connection(create_store_engine(parsed)) as connection:
+        require_current_schema(connection)
+        yield connection
+
+
+def resolve_run(connection: Connection, run: RunRef) -> int | None:
+    """The id of the complete run named by ``run`` (``None``: the latest; returns ``None`` if
+    the store has no complete run). :class:`RunNotFoundError` if ``run`` matches none."""
+    complete = select(Run.id).where(Run.status == STATUS_COMPLETE)
+    if run is None:
+        latest = complete.order_by(Run.written_at.desc(), Run.id.desc()).limit(1)
+        return connection.execute(latest).scalar_one_or_none()
+    text_ref = str(run).strip()
+    if text_ref.isdigit():
+        found = connection.execute(complete.where(Run.id == int(text_ref))).scalar_one_or_none()
+        if found is not None:
+            return found
+    if len(text_ref) >= MIN_KEY_PREFIX:
+        matches = connection.execute(complete.where(Run.run_key.startswith(text_ref.lower()))).scalars().all()
+        if len(matches) == 1:
+            return matches[0]
+        if len(matches) > 1:
+            raise RunNotFoundError(f"run key prefix {text_ref!r} matches runs {sorted(matches)}; give more of it")
+    recent = connection.execute(complete.order_by(Run.id.desc()).limit(10)).scalars().all()
+    listing = ", ".join(str(i) for i in recent) or "none"
+    raise RunNotFoundError(
+        f"no complete run {text_ref!r} (a run id, or a run key prefix of >= {MIN_KEY_PREFIX} "
+        f"characters); recent run ids: {listing}"
+    )
+
+
+def _ranked(connection: Connection, run_id: int, top: int | None, line: str | None) -> pd.DataFrame:
+    columns = ", ".join(f'"{c}"' for c in HOTSPOT_RANKING_COLUMNS)
+    sql = f"SELECT {columns} FROM {HOTSPOT_RANKING_VIEW} WHERE run_id = :run_id"
+    params: dict[str, Any] = {"run_id": run_id}
+    if line is not None:
+        sql += " AND line_id = :line"
+        params["line"] = line
+    sql += ' ORDER BY "rank"'
+    if top is not None:
+        sql += " LIMIT :top"
+        params["top"] = int(top)
+    rows = connection.execute(text(sql), params).all()
+    return pd.DataFrame([tuple(r) for r in rows], columns=list(HOTSPOT_RANKING_COLUMNS))
+
+
+def hotspots(url: str | URL, run: RunRef = None, top: int | None = None, line: str | None = None) -> pd.DataFrame:
+    """The ranked hotspots of ``run`` (default: the latest complete run) from the view
+    ``hotspot_ranking``, ordered by rank; ``line`` keeps one line only (ranks stay the run's),
+    ``top`` the first ``top`` rows. Columns: :data:`HOTSPOT_RANKING_COLUMNS`. Empty (with those
+    columns) if the store holds no complete run."""
+    if top is not None and top < 1:
+        raise ValueError(f"top must be >= 1, got {top}")
+    with reading(url) as connection:
+        run_id = resolve_run(connection, run)
+        if run_id is None:
+            return pd.DataFrame({c: [] for c in HOTSPOT_RANKING_COLUMNS})
+        return _ranked(connection, run_id, top, line)
+
+
+def runs(url: str | URL) -> pd.DataFrame:
+    """Every complete run, newest first, with its provenance and timings: columns
+    :data:`RUNS_COLUMNS` (``duration_s`` = finished_at - started_at of the pipeline [s],
+    ``write_s`` = time spent writing it [s])."""
+    with reading(url) as connection:
+        rows = _rows(
+            connection,
+            select(*Run.__table__.columns).where(Run.status == STATUS_COMPLETE).order_by(Run.id.desc()),
+        )
+    records = []
+    for r in rows:
+        started, finished = r["started_at"], r["finished_at"]
+        duration = (finished - started).total_seconds() if started and finished else None
+        stamps = {k: _utc(r[k]) for k in ("started_at", "finished_at", "written_at")}
+        records.append({**r, **stamps, "run_id": r["id"], "duration_s": duration})
+    return pd.DataFrame(records, columns=list(RUNS_COLUMNS))
+
+
+def _utc(value: datetime | None) -> datetime | None:
+    """``value`` as an aware UTC datetime (SQLite returns naive ones; the store writes UTC)."""
+    if value is None or value.tzinfo is not None:
+        return value
+    return value.replace(tzinfo=UTC)
+
+
+def _rows(connection: Connection, stmt: Any) -> list[dict[str, Any]]:
+    return [dict(row._mapping) for row in connection.execute(stmt)]
+
+
+def report_data(url: str | URL, run: RunRef = None) -> dict[str, Any]:
+    """Everything :mod:`trackdeg.store.report` draws for one run: ``run_id``, ``tracks`` (one
+    dict per track row, with its decimated stiffness profile), ``hotspots`` (the view's rows)
+    and ``profiles`` (per hotspot id, the dissipation profile of its worst traffic class).
+    :class:`RunNotFoundError` if the store holds no such complete run."""
+    with reading(url) as connection:
+        run_id = resolve_run(connection, run)
+        if run_id is None:
+            raise RunNotFoundError("the store holds no complete run yet")
+        tracks = _rows(
+            connection,
+            select(*TrackRow.__table__.columns)
+            .where(TrackRow.run_id == run_id)
+            .order_by(TrackRow.line_id, TrackRow.track),
+        )
+        ranked = _ranked(connection, run_id, top=None, line=None)
+        evaluations = _rows(
+            connection,
+            select(
+                EvaluationRow.hotspot_id,
+                EvaluationRow.traffic,
+                EvaluationRow.mdd_chainage_m,
+                EvaluationRow.mdd_J,
+                EvaluationProfileRow.chainage_m,
+                EvaluationProfileRow.energy_J,
+                EvaluationProfileRow.dd_J,
+            )
+            .join(EvaluationProfileRow, EvaluationProfileRow.evaluation_id == EvaluationRow.id)
+            .where(EvaluationRow.run_id == run_id),
+        )
+    worst_traffic = dict(zip(ranked["hotspot_id"], ranked["worst_traffic"], strict=True))
+    profiles = {e["hotspot_id"]: e for e in evaluations if worst_traffic.get(e["hotspot_id"]) == e["traffic"]}
+    return {"run_id": run_id, "tracks": tracks, "hotspots": ranked, "profiles": profiles}
