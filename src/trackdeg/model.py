@@ -272,11 +272,13 @@ class _StructuredKernel(_Kernel):
         lam = np.where(lam == 0.0, 1e-300, lam)
         Gref = support_dynamic_stiffness(*self.ref_arrays, omega)  # (K,)
         g = (Gref / self.ls)[:, None, None]
-        lam_c = np.where(lay.mask[None], lam[:, np.maximum(lay.members, 0)], np.inf)  # (K, N, b)
-        t = 1.0 / lam_c  # pads -> 0
-        # class sums without each member, from prefix and suffix sums (no cancellation)
-        pre = np.cumsum(t, axis=-1) - t
-        suf = np.cumsum(t[..., ::-1], axis=-1)[..., ::-1] - t
+        mask = lay.mask[None]
+        lam_c = np.where(mask, lam[:, np.maximum(lay.members, 0)], 1e200)  # (K, N, b); pads decouple
+        t = np.where(mask, 1.0 / lam_c, 0.0)
+        # class sums without each member, from exclusive prefix and suffix sums (no cancellation)
+        zero = np.zeros(t.shape[:-1] + (1,), dtype=t.dtype)
+        pre = np.concatenate([zero, np.cumsum(t[..., :-1], axis=-1)], axis=-1)
+        suf = np.concatenate([np.cumsum(t[..., :0:-1], axis=-1)[..., ::-1], zero], axis=-1)
         excl = pre + suf
         y = 1.0 / (lam_c * (1.0 + g * excl) + g)
         y = np.where(lay.mask[None], y, 0.0)

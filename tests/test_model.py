@@ -1,0 +1,314 @@
+"""The frequency-domain solver against analytical limits, invariants, the paper's trends and
+the dense (direct) method."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy import integrate
+
+from trackdeg.errors import ConvergenceWarning, ParameterError
+from trackdeg.model import (
+    SolverSettings,
+    calibrate_section_lengths,
+    indicators,
+    receptance,
+    solve,
+    support_dynamic_stiffness,
+)
+from trackdeg.params import NOMINAL_SUPPORT, RAIL_PROFILES, Rail, Support, Track, Wheel, hotspot_track
+
+RAIL = RAIL_PROFILES["54E1"]
+WHEEL = Wheel()
+NH1 = SolverSettings(harmonics=1)
+KMH = 1 / 3.6
+
+
+def nominal_hotspot(ratios: list[float], n1: int = 7, n3: int = 25, rail: Rail = RAIL) -> Track:
+    return hotspot_track(rail, NOMINAL_SUPPORT, ratios, n1, n3)
+
+
+# ---------------------------------------------------------------------------- uniform track
+
+
+@pytest.mark.parametrize("speed_kmh", [20.0, 150.0, 300.0])
+@pytest.mark.parametrize(("n1", "n3"), [(3, 4), (7, 25)])
+def test_r_equal_one_is_the_one_support_model(speed_kmh: float, n1: int, n3: int) -> None:
+    """r = 1: identical E_i at all supports, equal to the one-support model, whatever N1/N3."""
+    one = solve(Track(RAIL, 0.6, (NOMINAL_SUPPORT,)), WHEEL, speed_kmh * KMH, NH1)
+    many = solve(nominal_hotspot([1.0], n1, n3), WHEEL, speed_kmh * KMH, NH1)
+    # only residue class 0 is excited; the adaptive frequency grids differ, so agreement is
+    # to the quadrature tolerance (tolerance/50 = 1e-4), not to rounding
+    assert np.ptp(many.energy) / many.energy.mean() < 1e-9
+    np.testing.assert_allclose(many.energy, one.energy[0], rtol=2e-4)
+    assert many.mdd < 1e-8 * many.rms
+
+
+def test_uniform_energy_matches_orientation_values() -> None:
+    """MODEL_NOTES (an independent implementation): 0.17, 2.19, 3.71, 5.91 J at 10/100/200/300
+    km/h; given there to two or three digits, hence rtol 1 %."""
+    base = Track(RAIL, 0.6, (NOMINAL_SUPPORT,))
+    got = [solve(base, WHEEL, v * KMH, NH1).energy[0] for v in (10, 100, 200, 300)]
+    np.testing.assert_allclose(got, [0.17, 2.19, 3.71, 5.91], rtol=0.01)
+
+
+def test_energy_roughly_linear_in_speed() -> None:
+    """§3/§4(i): uniform-track dissipation is roughly linear in speed (away from resonance)."""
+    base = Track(RAIL, 0.6, (NOMINAL_SUPPORT,))
+    v = np.array([50.0, 100.0, 200.0, 300.0])
+    e = np.array([solve(base, WHEEL, s * KMH, NH1).energy[0] for s in v])
+    assert np.all(np.diff(e) > 0)
+    slope = np.polyfit(v, e, 1)
+    fit = np.polyval(slope, v)
+    assert np.max(np.abs(fit - e) / e) < 0.15
+
+
+# ------------------------------------------------------------------------- static limits
+
+
+def _scaled_support(spacing: float) -> Support:
+    """Nominal support scaled so that stiffness, damping and mass per metre stay fixed."""
+    f = spacing / 0.6
+    n = NOMINAL_SUPPORT
+    return Support(n.pad_stiffness * f, n.pad_damping * f, n.sleeper_mass * f, n.ballast_stiffness * f,
+                   n.ballast_damping * f)
+
+
+def _winkler(rail: Rail, support: Support, spacing: float, load: float) -> float:
+    k = support.static_stiffness / spacing
+    beta = (k / (4 * rail.bending_stiffness)) ** 0.25
+    return load * beta / (2 * k)
+
+
+def test_low_speed_deflection_near_winkler() -> None:
+    """At 5 km/h the mean rail deflection under the wheel is within 10 % of the
+    Euler-Bernoulli Winkler value w0 = Q beta / (2k) (discrete supports and shear add ~7 %)."""
+    r = solve(Track(RAIL, 0.6, (NOMINAL_SUPPORT,)), WHEEL, 5 * KMH, NH1)
+    w0 = _winkler(RAIL, NOMINAL_SUPPORT, 0.6, WHEEL.static_load)
+    assert r.static_deflection > 0  # downward
+    assert abs(r.static_deflection / w0 - 1) < 0.10
+    # MODEL_NOTES: 1.10 mm over a support, 1.16 mm at mid-span; the mean lies between
+    assert 1.10e-3 < r.static_deflection < 1.16e-3
+
+
+def test_converges_to_winkler_as_spacing_shrinks() -> None:
+    """With k = k_s / l_s fixed and an Euler-Bernoulli rail (huge shear stiffness), the
+    deflection tends to the Winkler value as l_s -> 0."""
+    eb_rail = Rail(RAIL.bending_stiffness, RAIL.mass_per_length, shear_coefficient=1e4)
+    errors = []
+    for spacing in (0.6, 0.3, 0.15):
+        sup = _scaled_support(spacing)
+        r = solve(Track(eb_rail, spacing, (sup,)), WHEEL, 5 * KMH, SolverSettings(harmonics=2))
+        errors.append(abs(r.static_deflection / _winkler(eb_rail, sup, spacing, WHEEL.static_load) - 1))
+    assert errors[0] > errors[1] > errors[2]
+    assert errors[2] < 1e-3
+
+
+def test_timoshenko_rail_converges_to_continuous_timoshenko_foundation() -> None:
+    """The real (Timoshenko) rail tends to the continuously supported Timoshenko beam, whose
+    static deflection under a point load is (Q/pi) int_0^inf dk / (EI k^4/(1 + EI k^2/kAG) + k_f)
+    (an independent closed-form integral)."""
+    spacing = 0.1
+    sup = _scaled_support(spacing)
+    kf = sup.static_stiffness / spacing
+    EI, kag = RAIL.bending_stiffness, RAIL.shear_stiffness
+    val, _ = integrate.quad(lambda k: 1.0 / (EI * k**4 / (1 + EI * k**2 / kag) + kf), 0, np.inf, limit=200)
+    w_cont = WHEEL.static_load * val / np.pi
+    r = solve(Track(RAIL, spacing, (sup,)), WHEEL, 5 * KMH, SolverSettings(harmonics=4))
+    assert abs(r.static_deflection / w_cont - 1) < 2e-3
+
+
+# ------------------------------------------------------------------ non-uniform properties
+
+
+def test_energy_positive_and_force_real() -> None:
+    r = solve(nominal_hotspot([0.25]), WHEEL, 300 * KMH, NH1)
+    assert np.all(r.energy > 0)
+    F = r.contact_force_harmonics
+    np.testing.assert_allclose(F, np.conj(F[::-1]), atol=1e-9 * WHEEL.static_load)  # F_-m = conj(F_m)
+    assert F[r.harmonics == 0][0] == pytest.approx(-WHEEL.static_load)
+    assert r.contact_force.mean() == pytest.approx(-WHEEL.static_load, rel=1e-9)
+    assert np.all(r.contact_force < 0)  # contact stays closed under this defect
+
+
+def test_defect_acts_where_it_is_not_mirrored() -> None:
+    """MODEL_NOTES: with one degraded support at N1 the disturbance sits at N1 and in the wake
+    after it; with the printed (wrong) sign of Eq. 25 it would appear mirrored at N - N1."""
+    n1, n3 = 7, 25
+    r = solve(nominal_hotspot([0.25], n1, n3), WHEEL, 300 * KMH, NH1)
+    dev = np.abs(r.energy - r.uniform_energy) / r.uniform_energy
+    assert int(np.argmax(r.energy)) == n1 + 1  # the support after the weak one takes most
+    assert r.energy[n1 + 1] / r.uniform_energy == pytest.approx(2.9, abs=0.3)  # "about 3x"
+    assert r.energy[n1] < r.uniform_energy  # the weak support's weak damper dissipates little
+    assert dev[n1 + 2 : n1 + 8].mean() > 5 * dev[n1 - 6 : n1 - 1].mean()  # wake downstream
+    assert r.mdd_index in (n1 - 1, n1, n1 + 1)
+
+
+def test_quasi_static_response_symmetric_about_defect() -> None:
+    """At walking speed the pattern is symmetric about the degraded support."""
+    n = 10
+    r = solve(nominal_hotspot([0.25], n, n), WHEEL, 5 * KMH, NH1)
+    left, right = r.energy[n - 5 : n][::-1], r.energy[n + 1 : n + 6]
+    np.testing.assert_allclose(left, right, rtol=2e-3)
+
+
+def test_indicators_definitions() -> None:
+    e = np.array([1.0, 1.0, 3.0, 0.5, 1.0])
+    dd, mdd, idx, rms, rms_dd = indicators(e)
+    np.testing.assert_allclose(dd, [0.0, 2.0, -2.5, 0.5])
+    assert (mdd, idx) == (2.5, 2)
+    assert rms == pytest.approx(math.sqrt(np.mean(e**2)))
+    assert rms_dd == pytest.approx(math.sqrt(np.mean(dd**2)))
+
+
+def test_result_indicators_consistent() -> None:
+    r = solve(nominal_hotspot([0.5, 0.25]), WHEEL, 200 * KMH, NH1)
+    np.testing.assert_allclose(r.dd, np.diff(r.energy))
+    assert r.mdd == pytest.approx(np.max(np.abs(r.dd)))
+    assert r.dd_degraded == pytest.approx(r.energy[9] - r.energy[8])  # after the last degraded (index 8)
+
+
+# ------------------------------------------------------------------------- paper's trends
+
+
+@pytest.mark.parametrize("speed_kmh", [140.0, 300.0])
+def test_lower_r_higher_mdd(speed_kmh: float) -> None:
+    """§3.4 / conclusion (ii)."""
+    mdd = [solve(nominal_hotspot([r]), WHEEL, speed_kmh * KMH, NH1).mdd for r in (0.25, 0.5, 0.75)]
+    assert mdd[0] > mdd[1] > mdd[2] > 0
+
+
+def test_60e1_lower_mdd_than_54e1_at_300() -> None:
+    """Conclusion (viii): the paper says roughly -30 %; we find about -37 %."""
+    m54 = solve(nominal_hotspot([0.25]), WHEEL, 300 * KMH, NH1).mdd
+    m60 = solve(nominal_hotspot([0.25], rail=RAIL_PROFILES["60E1"]), WHEEL, 300 * KMH, NH1).mdd
+    assert m60 < m54
+    assert 0.2 < 1 - m60 / m54 < 0.5
+
+
+def test_mdd_grows_with_speed_outside_resonance() -> None:
+    mdd = [solve(nominal_hotspot([0.25]), WHEEL, v * KMH, NH1).mdd for v in (200, 250, 300)]
+    assert mdd[0] < mdd[1] < mdd[2]
+
+
+# ----------------------------------------------------------------------- dense vs structured
+
+
+CASES = {
+    "uniform": lambda: Track(RAIL, 0.6, (NOMINAL_SUPPORT,) * 9),
+    "single": lambda: nominal_hotspot([0.25], 4, 8),
+    "multi": lambda: nominal_hotspot([0.6, 0.3, 0.45], 3, 7),
+    "measured": lambda: Track(
+        RAIL, 0.6,
+        tuple(NOMINAL_SUPPORT.with_ballast_ratio(r) for r in np.random.default_rng(1).uniform(0.4, 1.5, 11)),
+        NOMINAL_SUPPORT,
+    ),
+}
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+@pytest.mark.parametrize("speed_kmh", [30.0, 280.0])
+def test_dense_and_structured_agree(name: str, speed_kmh: float) -> None:
+    track = CASES[name]()
+    a = solve(track, WHEEL, speed_kmh * KMH, SolverSettings(harmonics=1, method="structured"), _with_uniform=False)
+    b = solve(track, WHEEL, speed_kmh * KMH, SolverSettings(harmonics=1, method="dense"), _with_uniform=False)
+    np.testing.assert_allclose(a.energy, b.energy, rtol=1e-8)
+    np.testing.assert_allclose(a.contact_force_harmonics, b.contact_force_harmonics, rtol=1e-8, atol=1e-8)
+
+
+# ------------------------------------------------------------------------- convergence
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("speed_kmh", [100.0, 300.0])
+def test_one_sleeper_harmonic_within_half_a_percent(speed_kmh: float) -> None:
+    """nh = 1 (Nt = 49 for N = 33) puts every E_i within 0.5 % of nh = 8: the basis of the
+    pipeline's default. (Measured: 0.37 % at 100 km/h, 0.27 % at 300 km/h.)"""
+    track = nominal_hotspot([0.25])
+    coarse = solve(track, WHEEL, speed_kmh * KMH, NH1, _with_uniform=False).energy
+    fine = solve(track, WHEEL, speed_kmh * KMH, SolverSettings(harmonics=8), _with_uniform=False).energy
+    assert np.max(np.abs(coarse - fine) / fine) < 0.005
+
+
+def test_automatic_harmonics_reports_error() -> None:
+    r = solve(nominal_hotspot([0.25], 5, 15), WHEEL, 100 * KMH, SolverSettings())
+    assert r.converged
+    assert 0 < r.error_estimate <= 0.005
+    assert r.settings["sleeper_harmonics"] >= 2
+
+
+def test_unreachable_tolerance_is_flagged() -> None:
+    with pytest.warns(ConvergenceWarning):
+        r = solve(nominal_hotspot([0.25], 5, 15), WHEEL, 100 * KMH, SolverSettings(tolerance=1e-5, max_harmonics=2))
+    assert not r.converged
+    assert r.error_estimate > 1e-5
+
+
+def test_calibrated_lengths_meet_the_end_criterion() -> None:
+    """§3.2: the end supports within tolerance of the uniform track; the wake grows with speed."""
+    lengths = {}
+    for v in (80.0, 300.0):
+        n1, n3 = calibrate_section_lengths(RAIL, NOMINAL_SUPPORT, [0.25], WHEEL, v * KMH, sleeper_spacing=0.6)
+        r = solve(nominal_hotspot([0.25], n1, n3), WHEEL, v * KMH, NH1)
+        assert abs(r.energy[0] / r.uniform_energy - 1) <= 0.005
+        assert abs(r.energy[-1] / r.uniform_energy - 1) <= 0.005
+        lengths[v] = (n1, n3)
+    assert lengths[300.0][1] > lengths[80.0][1]
+
+
+# ----------------------------------------------------------------------------- receptance
+
+
+def test_receptance_peaks_uniform_track() -> None:
+    """MODEL_NOTES: full-track resonance ~75 Hz, rail-on-pad ~415 Hz, pinned-pinned ~945 Hz at
+    mid-span (Timoshenko); the static limit equals the static deflection per unit load."""
+    base = Track(RAIL, 0.6, (NOMINAL_SUPPORT,))
+    f = np.geomspace(5, 2500, 240)
+    at_support = receptance(base, f)
+    assert 70 < at_support.peaks_Hz[0] < 80
+    assert np.any(np.abs(at_support.peaks_Hz - 415) < 25)
+    mid = receptance(base, f, midspan=True)
+    assert np.any(np.abs(mid.peaks_Hz - 945) < 50)
+    assert abs(at_support.receptance[0]) == pytest.approx(1.10e-8, rel=0.02)  # 1.10 mm / 100 kN
+
+
+def test_degraded_support_lowers_first_peak() -> None:
+    f = np.linspace(40, 120, 161)
+    base = receptance(Track(RAIL, 0.6, (NOMINAL_SUPPORT,)), f)
+    weak = receptance(nominal_hotspot([0.25], 7, 7), f)  # above the degraded support
+    f0, f1 = base.peaks_Hz[0], weak.peaks_Hz[0]
+    assert 0.05 < 1 - f1 / f0 < 0.10
+    assert np.abs(weak.receptance).max() > 1.5 * np.abs(base.receptance).max()
+
+
+# ------------------------------------------------------------------------ input checking
+
+
+@pytest.mark.parametrize(
+    ("make", "name"),
+    [
+        (lambda: Support(-1.0, 3e4, 142.5, 5e7, 5.5e4), "pad_stiffness"),
+        (lambda: Support(2e8, -1.0, 142.5, 5e7, 5.5e4), "pad_damping"),
+        (lambda: Support(2e8, 3e4, 0.0, 5e7, 5.5e4), "sleeper_mass"),
+        (lambda: Support(2e8, 3e4, 142.5, float("nan"), 5.5e4), "ballast_stiffness"),
+        (lambda: Wheel(unsprung_mass=-900), "unsprung_mass"),
+        (lambda: NOMINAL_SUPPORT.with_ballast_ratio(-0.5), "r"),
+        (lambda: solve(nominal_hotspot([0.5]), WHEEL, 0.0), "speed"),
+        (lambda: solve(nominal_hotspot([0.5]), WHEEL, 2000 * KMH), "speed"),
+    ],
+)
+def test_non_physical_input_raises_named_error(make, name: str) -> None:  # noqa: ANN001
+    with pytest.raises(ParameterError) as info:
+        make()
+    assert info.value.parameter == name
+
+
+def test_support_dynamic_stiffness_static_limit() -> None:
+    """G(0) = k_p k_b / (k_p + k_b) (Eq. 21)."""
+    n = NOMINAL_SUPPORT
+    g0 = support_dynamic_stiffness(n.pad_stiffness, n.pad_damping, n.sleeper_mass, n.ballast_stiffness,
+                                   n.ballast_damping, np.array(0.0))
+    assert g0.real == pytest.approx(n.static_stiffness)
+    assert g0.imag == 0.0
