@@ -31,8 +31,11 @@ def parse_url(url: str | URL) -> URL:
     an unsupported database."""
     try:
         parsed = make_url(url)
-    except (ArgumentError, ValueError) as err:
-        raise StoreURLError(f"not a database URL: {mask_url(url)!r} (expected e.g. {_URL_EXAMPLES})") from err
+    except (ArgumentError, ValueError):
+        # Not echoed: a string that is not a URL has no password we could mask.
+        raise StoreURLError(
+            f"the database URL is not a valid URL (expected dialect[+driver]://..., e.g. {_URL_EXAMPLES})"
+        ) from None
     backend = parsed.get_backend_name()
     if backend not in SUPPORTED_BACKENDS:
         raise StoreURLError(
