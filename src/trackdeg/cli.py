@@ -36,4 +36,5 @@ def fail(message: str, code: int = EXIT_BAD_INPUT) -> typer.Exit:
 
 # Command modules register themselves on ``app`` (import order = help order).
 from trackdeg import cli_solver  # noqa: E402,F401
+from trackdeg import cli_ingest  # noqa: E402,F401
 from trackdeg import cli_store  # noqa: E402,F401

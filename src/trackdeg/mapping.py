@@ -1,0 +1,111 @@
+"""Profile + operations files -> per-track summaries and model sections, for a whole network.
+
+:func:`map_network` streams the profile track by track (:func:`trackdeg.ingest.iter_profile`),
+analyses each track and builds its sections (:mod:`trackdeg.sections`), collecting every input
+problem on the way. Only if both files are clean does it return; otherwise it raises one
+:class:`~trackdeg.ingest_errors.InputError` and nothing computed is handed on (so nothing can be
+written). Peak memory: one chunk + one track + the sections found.
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from trackdeg.ingest import DEFAULT_CHUNK_ROWS, TrackOperations, _parse_operations, iter_profile
+from trackdeg.ingest_errors import InputError, Problem, ProblemLog
+from trackdeg.sections import (
+    DEFAULT_HALF_WINDOW,
+    DEFAULT_MERGE_GAP,
+    DEFAULT_THRESHOLD,
+    LengthsFunction,
+    Section,
+    TrackSummary,
+    analyse_track,
+    build_sections,
+    track_directions,
+)
+
+
+@dataclass(frozen=True)
+class NetworkMap:
+    """What :func:`map_network` found.
+
+    Attributes
+    ----------
+    summaries : list of TrackSummary
+    sections : list of Section
+        One per hotspot and direction of travel, for the track's fastest traffic class.
+    operations : dict
+        (line_id, track) -> TrackOperations.
+    warnings : list of Problem
+        Suspect but usable values of both files.
+    n_rows : int
+        Data rows read from the profile.
+    """
+
+    summaries: list[TrackSummary]
+    sections: list[Section]
+    operations: dict[tuple[str, str], TrackOperations]
+    warnings: list[Problem] = field(default_factory=list)
+    n_rows: int = 0
+
+
+def map_network(
+    profile_path: str | Path,
+    operations_path: str | Path,
+    *,
+    mode: str = "idealised",
+    half_window: int = DEFAULT_HALF_WINDOW,
+    threshold: float = DEFAULT_THRESHOLD,
+    merge_gap: int = DEFAULT_MERGE_GAP,
+    n1: int | None = None,
+    n3: int | None = None,
+    lengths: LengthsFunction | None = None,
+    chunk_rows: int = DEFAULT_CHUNK_ROWS,
+) -> NetworkMap:
+    """Validate both files and map every track's hotspots to sections.
+
+    N1/N3 are ``n1``/``n3`` if given, else ``lengths(...)`` (default: the solver's
+    calibration) for the fastest traffic class of each track. Raises
+    :class:`~trackdeg.ingest_errors.InputError` with the problems of both files.
+    """
+    ops_path = Path(operations_path)
+    with ops_path.open("rb") as f:
+        buf = io.BytesIO(f.read())
+    _, ops_meta, ops_log = _parse_operations(buf, str(ops_path))
+    operations: dict[tuple[str, str], TrackOperations] = ops_meta["tracks"]
+    prof_log = ProblemLog(str(profile_path))
+    meta: dict[str, Any] = {}
+    summaries: list[TrackSummary] = []
+    sections: list[Section] = []
+    cross = operations if ops_log.ok else None
+    cache: dict[Any, tuple[int, int]] = {}
+
+    def cached_lengths(*args: Any) -> tuple[int, int]:
+        # N1/N3 are integers that do not move for r differing by < 1e-3: calibrate once
+        key = (tuple(round(r, 3) for r in args[0]), *args[1:])
+        if key not in cache:
+            from trackdeg.sections import default_lengths
+
+            cache[key] = (lengths or default_lengths)(*args)
+        return cache[key]
+
+    for track in iter_profile(profile_path, cross, log=prof_log, chunk_rows=chunk_rows, meta=meta):
+        analysis = analyse_track(track, half_window=half_window, threshold=threshold,
+                                 merge_gap=merge_gap)
+        summaries.append(analysis.summary())
+        if not (ops_log.ok and prof_log.ok):
+            continue  # the results are discarded anyway: keep validating only
+        ops = operations.get(track.key)
+        for hotspot in analysis.hotspots:
+            for direction in track_directions(ops):
+                sections.extend(build_sections(
+                    analysis, hotspot, mode=mode, direction=direction, n1=n1, n3=n3,
+                    lengths=None if n1 is not None else cached_lengths, operations=ops))
+    if not (ops_log.ok and prof_log.ok):
+        raise InputError.from_logs(ops_log, prof_log)
+    return NetworkMap(summaries, sections, operations, [*ops_log.warnings, *prof_log.warnings],
+                      int(meta.get("n_rows", 0)))
