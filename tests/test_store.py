@@ -416,3 +416,26 @@ def test_read_commands_on_store_without_schema(store_url: str) -> None:
     assert result.exit_code == 2
     assert "no trackdeg schema" in result.output
     assert "trackdeg db upgrade" in result.output
+
+
+def test_documented_queries_run(store_url: str, small: SyntheticRun) -> None:
+    """Every ```sql block of docs/STORE.md runs on this database and returns rows."""
+    import re
+
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "STORE.md").read_text(encoding="utf-8")
+    queries = re.findall(r"```sql\n(.*?)```", doc, flags=re.DOTALL)
+    assert len(queries) >= 4
+    _write(store_url, small)
+    engine = sa.create_engine(store_url, poolclass=sa.pool.NullPool)
+    try:
+        with engine.connect() as conn:
+            results = [(q, conn.execute(sa.text(q.strip().rstrip(";"))).all()) for q in queries]
+    finally:
+        engine.dispose()
+    for query, rows in results:
+        if "NOT e.converged" in query:
+            assert rows == []  # every synthetic evaluation converged
+        else:
+            assert rows, query
+    top10 = results[0][1]
+    assert [r.rank for r in top10] == list(range(1, 11))
