@@ -37,6 +37,7 @@ References
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 from collections.abc import Sequence
@@ -189,13 +190,39 @@ class _Kernel:
         """G_i (K, N)."""
         return support_dynamic_stiffness(*(a[None, :] for a in self.arrays), omega[:, None])
 
-    def apply(self, omega: np.ndarray, shift: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-        """Theta(omega) @ rhs for rhs (M,) or (K, M): returns (K, M)."""
+    def prepare(self, omega: np.ndarray, shift: np.ndarray) -> dict[str, np.ndarray]:
+        """Per-node data for :meth:`apply` and :meth:`integral` (every array has the nodes on
+        axis 0, so prepared data can be sliced and concatenated)."""
         raise NotImplementedError
 
-    def integral(self, omega: np.ndarray, weight: np.ndarray) -> np.ndarray:
-        """sum_k weight_k Theta(omega_k) with shift = omega / v: (M, M)."""
+    def apply(self, prep: dict[str, np.ndarray], rhs: np.ndarray) -> np.ndarray:
+        """Theta(omega) @ rhs at the prepared nodes; rhs (M,) -> (K, M), or (P, M) -> (K, P, M)."""
         raise NotImplementedError
+
+    def integral(self, prep: dict[str, np.ndarray], weight: np.ndarray) -> np.ndarray:
+        """sum_k weight_k Theta(omega_k) over the prepared nodes: (M, M)."""
+        raise NotImplementedError
+
+    def monitor(self, prep: dict[str, np.ndarray], column: np.ndarray) -> np.ndarray:
+        """What the adaptive quadrature of theta(0) watches: Theta @ column and diag(Theta),
+        (K, 2M). The diagonal is computed at no extra cost where the method allows."""
+        raise NotImplementedError
+
+
+def _concat_prepared(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def _select_prepared(parts: list[dict[str, np.ndarray]], omega: np.ndarray) -> dict[str, np.ndarray]:
+    """The prepared data of the nodes ``omega`` (all evaluated before) from the cache."""
+    if len(parts) == 1 and np.array_equal(parts[0]["omega"], omega):
+        return parts[0]
+    allp = _concat_prepared(parts)
+    order = np.argsort(allp["omega"], kind="stable")
+    pos = order[np.searchsorted(allp["omega"], omega, sorter=order)]
+    if not np.array_equal(allp["omega"][pos], omega):  # pragma: no cover - internal invariant
+        raise RuntimeError("quadrature nodes missing from the kernel cache")
+    return {k: v[pos] for k, v in allp.items()}
 
 
 class _DenseKernel(_Kernel):
@@ -220,18 +247,32 @@ class _DenseKernel(_Kernel):
         step = max(1, int(2e7 // (self.M * self.M * 16)))
         return [slice(s, min(K, s + step)) for s in range(0, K, step)]
 
-    def apply(self, omega: np.ndarray, shift: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-        out = np.empty((omega.size, self.M), dtype=complex)
-        rhs = np.broadcast_to(rhs, (omega.size, self.M))
+    def prepare(self, omega: np.ndarray, shift: np.ndarray) -> dict[str, np.ndarray]:
+        return {"omega": omega, "shift": shift}
+
+    def apply(self, prep: dict[str, np.ndarray], rhs: np.ndarray) -> np.ndarray:
+        omega, shift = prep["omega"], prep["shift"]
+        rhs2 = np.atleast_2d(rhs)  # (P, M)
+        out = np.empty((omega.size, rhs2.shape[0], self.M), dtype=complex)
         for sl in self._chunks(omega.size):
-            out[sl] = np.linalg.solve(self.matrix(omega[sl], shift[sl]), rhs[sl][..., None])[..., 0]
+            mat = self.matrix(omega[sl], shift[sl])
+            out[sl] = np.linalg.solve(mat, np.broadcast_to(rhs2.T, (mat.shape[0],) + rhs2.T.shape)).transpose(0, 2, 1)
+        return out[:, 0] if rhs.ndim == 1 else out
+
+    def monitor(self, prep: dict[str, np.ndarray], column: np.ndarray) -> np.ndarray:
+        omega, shift = prep["omega"], prep["shift"]
+        out = np.empty((omega.size, 2 * self.M), dtype=complex)
+        for sl in self._chunks(omega.size):
+            inv = np.linalg.inv(self.matrix(omega[sl], shift[sl]))
+            out[sl, : self.M] = inv @ column
+            out[sl, self.M :] = np.einsum("knn->kn", inv)
         return out
 
-    def integral(self, omega: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    def integral(self, prep: dict[str, np.ndarray], weight: np.ndarray) -> np.ndarray:
+        omega, shift = prep["omega"], prep["shift"]
         acc = np.zeros((self.M, self.M), dtype=complex)
-        assert self.speed is not None
         for sl in self._chunks(omega.size):
-            inv = np.linalg.inv(self.matrix(omega[sl], omega[sl] / self.speed))
+            inv = np.linalg.inv(self.matrix(omega[sl], shift[sl]))
             acc += np.einsum("k,knm->nm", weight[sl], inv)
         return acc
 
@@ -310,27 +351,41 @@ class _StructuredKernel(_Kernel):
         out[:, lay.members[lay.mask]] = y[:, lay.mask]
         return out
 
-    def apply(self, omega: np.ndarray, shift: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-        lay = self.lay
+    def prepare(self, omega: np.ndarray, shift: np.ndarray) -> dict[str, np.ndarray]:
         y, diag, gD, Y, _ = self._uniform(omega, shift)
-        rhs = np.broadcast_to(rhs, (omega.size, self.M))
-        f = np.where(lay.mask[None], rhs[:, np.maximum(lay.members, 0)], 0.0)  # (K, N, b)
-        # Theta_u f per class: diag*f - gD y (y.f) + gD y^2 f  (off-diagonal part only)
-        yf = np.einsum("knb,knb->kn", y, f)
-        uf = diag * f - gD[..., None] * y * (yf[..., None] - y * f)
-        out = np.zeros((omega.size, self.M), dtype=complex)
-        out[:, lay.members[lay.mask]] = uf[:, lay.mask]
+        prep = {"omega": omega, "y": y, "diag": diag, "gD": gD}
         if self.diff.size:
-            Z = self._woodbury(omega, Y)
-            yh = self._scatter_y(y)  # (K, M)
-            Vf = np.einsum("kn,ni,kn->ki", yh, self.phi.conj(), rhs)  # (K, r)
-            out -= yh * np.einsum("ni,kij,kj->kn", self.phi, Z, Vf)
-        return out
+            prep["Z"] = self._woodbury(omega, Y)
+            prep["yh"] = self._scatter_y(y)
+        return prep
 
-    def integral(self, omega: np.ndarray, weight: np.ndarray) -> np.ndarray:
-        assert self.speed is not None
+    def apply(self, prep: dict[str, np.ndarray], rhs: np.ndarray) -> np.ndarray:
         lay = self.lay
-        y, diag, gD, Y, _ = self._uniform(omega, omega / self.speed)
+        y, diag, gD = prep["y"], prep["diag"], prep["gD"]
+        rhs2 = np.atleast_2d(rhs)  # (P, M)
+        K, P = y.shape[0], rhs2.shape[0]
+        f = np.where(lay.mask[None], rhs2[:, np.maximum(lay.members, 0)], 0.0)  # (P, N, b)
+        # Theta_u f per class: diagonal part plus the rank-one off-diagonal part -gD y y^T
+        yf = np.einsum("knb,pnb->kpn", y, f)
+        uf = diag[:, None] * f[None] - gD[:, None, :, None] * y[:, None] * (yf[..., None] - y[:, None] * f[None])
+        out = np.zeros((K, P, self.M), dtype=complex)
+        out[:, :, lay.members[lay.mask]] = uf[:, :, lay.mask]
+        if self.diff.size:
+            yh, Z = prep["yh"], prep["Z"]
+            Vf = np.einsum("kn,ni,pn->kpi", yh, self.phi.conj(), rhs2)  # (K, P, r)
+            ZVf = np.einsum("kij,kpj->kpi", Z, Vf)
+            out -= yh[:, None, :] * np.einsum("ni,kpi->kpn", self.phi, ZVf)
+        return out[:, 0] if rhs.ndim == 1 else out
+
+    def monitor(self, prep: dict[str, np.ndarray], column: np.ndarray) -> np.ndarray:
+        lay = self.lay
+        dg = np.zeros((prep["y"].shape[0], self.M), dtype=complex)
+        dg[:, lay.members[lay.mask]] = prep["diag"][:, lay.mask]
+        return np.concatenate([self.apply(prep, column), dg], axis=1)
+
+    def integral(self, prep: dict[str, np.ndarray], weight: np.ndarray) -> np.ndarray:
+        lay = self.lay
+        y, diag, gD = prep["y"], prep["diag"], prep["gD"]
         # block part: sum_k w_k Theta_u,k per class
         blocks = -np.einsum("k,kn,kna,knb->nab", weight, gD, y, y)
         dsum = np.einsum("k,kna->na", weight, diag)
@@ -343,11 +398,10 @@ class _StructuredKernel(_Kernel):
             acc[np.ix_(pos, pos)] += blocks[q][np.ix_(lay.mask[q], lay.mask[q])]
         r = self.diff.size
         if r:
-            Z = self._woodbury(omega, Y)
-            yh = self._scatter_y(y)  # (K, M)
+            Z, yh = prep["Z"], prep["yh"]
+            K = y.shape[0]
             L = (weight[:, None] * yh)[:, :, None] * np.einsum("ni,kij->knj", self.phi, Z)  # (K, M, r)
             R = yh[:, None, :] * self.phi.conj().T[None, :, :]  # (K, r, M)
-            K = omega.size
             acc -= L.transpose(1, 0, 2).reshape(self.M, K * r) @ R.reshape(K * r, self.M)
         return acc
 
@@ -385,6 +439,8 @@ class SolverSettings:
         How Theta(omega) is computed (same numbers; dense is for cross-checks).
     history_points : int
         Samples of the contact-force history over one period and of the support histories.
+    histories : bool
+        Compute the rail/sleeper displacement histories at the supports (for replay).
     """
 
     tolerance: float = 0.005
@@ -392,7 +448,8 @@ class SolverSettings:
     max_harmonics: int = 6
     quadrature_tolerance: float | None = None
     method: Method = "structured"
-    history_points: int = 256
+    history_points: int = 128
+    histories: bool = True
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.tolerance) and 0.0 < self.tolerance < 0.5):
@@ -529,6 +586,14 @@ def _check_speed(track: Track, speed: float) -> None:
         )
 
 
+#: Initial panels of the frequency quadrature: the linear part's step in units of
+#: max(Omega, v beta / 2) and the geometric ratio above it. Measured on the nominal hotspot
+#: (10/100/300 km/h): the adaptive rule then meets its tolerance with ~350 nodes, and the
+#: energies agree with a 1e-9 run to ~2e-9 (the GK error estimate is far more pessimistic).
+PANEL_STEP = 6.0
+PANEL_RATIO = 1.5
+
+
 def _initial_panels(fmap: quad.FrequencyMap, speed: float, track: Track, nt: int) -> np.ndarray:
     """Initial panels in tau: fine where the moving-load harmonics live (omega <~ (Nt+1) Omega
     plus the quasi-static width), geometric above up to the cut-off, a few tail panels."""
@@ -538,9 +603,9 @@ def _initial_panels(fmap: quad.FrequencyMap, speed: float, track: Track, nt: int
     beta = (k_s / (4.0 * track.rail.bending_stiffness)) ** 0.25
     width = speed * beta  # quasi-static peak width [rad/s]
     om_h = min((nt + 1) * Omega + 4.0 * width, omega_c)
-    step = max(Omega, 0.5 * width)
+    step = PANEL_STEP * max(Omega, 0.5 * width)
     lin = np.arange(0.0, om_h, step)
-    geo = om_h * 1.08 ** np.arange(1, 400)
+    geo = om_h * PANEL_RATIO ** np.arange(1, 400)
     geo = geo[geo < omega_c]
     pts = np.unique(np.concatenate([lin, [om_h], geo, [omega_c]]))
     tau = pts / omega_c
@@ -559,6 +624,7 @@ class _Pass:
     quad_error: float
     quad_converged: bool
     nt: int
+    rail_spectrum: np.ndarray  # (K, N) w_b(x_i, omega) at the energy rule's nodes [m s]
 
 
 def _solve_fixed(track: Track, wheel: Wheel, speed: float, nh: int, settings: SolverSettings) -> _Pass:
@@ -574,19 +640,20 @@ def _solve_fixed(track: Track, wheel: Wheel, speed: float, nh: int, settings: So
     fmap = quad.FrequencyMap(omega_c)
     panels = _initial_panels(fmap, speed, track, nt)
 
-    # --- pass 1: theta(0), driven by probes: the static column and a decaying test vector
+    # --- pass 1: theta(0), driven by the static column of Theta and the per-harmonic diagonal
     n = kern.lay.n
-    probe = np.zeros((2, M), dtype=complex)
-    probe[0, nt] = 1.0
-    probe[1] = 1.0 / (1.0 + np.abs(n)) ** 2
+    probe = np.zeros(M, dtype=complex)
+    probe[nt] = 1.0
+    cache: list[dict[str, np.ndarray]] = []
 
     def f_probe(om: np.ndarray) -> np.ndarray:
-        sh = om / speed
-        cols = [kern.apply(om, sh, p) for p in probe]
-        return np.concatenate(cols, axis=1)
+        prep = kern.prepare(om, om / speed)
+        cache.append(prep)
+        return kern.monitor(prep, probe)
 
     _, q1, ok1 = quad.adaptive(f_probe, panels, fmap, rtol, per_component=False)
-    A = kern.integral(q1.omega, q1.weight)
+    prep1 = _select_prepared(cache, q1.omega)
+    A = kern.integral(prep1, q1.weight)
     # Theta(-omega) = P conj(Theta(omega)) P, P flips m -> -m  (real-signal symmetry)
     theta0 = (A + np.conj(A[::-1, ::-1])) / (2.0 * np.pi)
 
@@ -603,21 +670,21 @@ def _solve_fixed(track: Track, wheel: Wheel, speed: float, nh: int, settings: So
 
     # --- pass 2: E_i = (c_b,i / pi) int_0^inf |v_s,i|^2 d omega  (Eq. 41-42, Parseval)
     pk, pc, ms, bk, bc = kern.arrays
-    i = np.arange(N)
-    expo = np.exp(2j * np.pi * np.outer(n, i) / N)  # (M, N): sum_m exp(j 2 pi m i / N)
-
-    def rail_at_supports(om: np.ndarray) -> np.ndarray:
-        u = kern.apply(om, om / speed, F)  # Theta F
-        return -(u @ expo) / speed  # w_b(x_i, omega) without the phase exp(-j omega x_i / v)
+    expo = np.exp(2j * np.pi * np.outer(n, np.arange(N)) / N)  # (M, N): sum_m exp(j 2 pi m i / N)
+    spectra: list[dict[str, np.ndarray]] = []
 
     def f_energy(om: np.ndarray) -> np.ndarray:
-        wb = rail_at_supports(om)
+        prep = prep1 if np.array_equal(om, q1.omega) else kern.prepare(om, om / speed)
+        # w_b(x_i, omega) = -(1/v) sum_m exp(j 2 pi m i/N) (Theta F)_m, without exp(-j omega x_i/v)
+        wb = -(kern.apply(prep, F) @ expo) / speed
+        spectra.append({"omega": om, "wb": wb})
         T = sleeper_transfer(pk, pc, ms, bk, bc, om[:, None])
         vs = 1j * om[:, None] * T * wb
         return (np.abs(vs) ** 2) * (bc / np.pi)[None, :]
 
     energy, q2, ok2 = quad.adaptive(f_energy, q1.panels, fmap, rtol, per_component=True)
-    return _Pass(np.real(energy), F, theta0, q1, q2, max(q1.error, q2.error), ok1 and ok2, nt)
+    wb_final = _select_prepared(spectra, q2.omega)["wb"]
+    return _Pass(np.real(energy), F, theta0, q1, q2, max(q1.error, q2.error), ok1 and ok2, nt, wb_final)
 
 
 #: Safety factor on the 1/Nt extrapolation of the harmonic truncation error. Measured on
@@ -635,20 +702,15 @@ def truncation_error(e_prev: np.ndarray, nt_prev: int, e: np.ndarray, nt: int) -
     return float(TRUNCATION_SAFETY * rel * nt_prev / (nt - nt_prev))
 
 
-def _histories(
-    track: Track, speed: float, p: _Pass, kern: _Kernel, n_points: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _histories(track: Track, speed: float, p: _Pass, n_points: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rail and sleeper displacement at every support vs time relative to the wheel passing
-    it, w(t) = (1/pi) Re int_0^inf w(omega) exp(j omega t) d omega, on the energy rule."""
-    N = track.n_supports
-    n = kern.lay.n
+    it, w(t) = (1/pi) Re int_0^inf w(omega) exp(j omega t) d omega, on the energy rule
+    (nodes above the response band are dropped: their oscillating phase would only alias)."""
     q = p.quad_energy
     keep = q.omega < 4.0 * (p.nt + 1) * 2.0 * np.pi * speed / track.period_length + 2.0 * np.pi * 3000.0
     om, w = q.omega[keep], q.weight[keep]
-    u = kern.apply(om, om / speed, p.F)
-    expo = np.exp(2j * np.pi * np.outer(n, np.arange(N)) / N)
-    wb = -(u @ expo) / speed  # (K, N)
-    T = sleeper_transfer(*kern.arrays, om[:, None])
+    wb = p.rail_spectrum[keep]  # (K, N)
+    T = sleeper_transfer(*_support_arrays(track.supports), om[:, None])
     half = 0.5 * track.period_length / speed
     t = np.linspace(-half, half, n_points)
     ph = np.exp(1j * np.outer(om, t)) * w[:, None] / np.pi  # (K, T)
@@ -658,10 +720,25 @@ def _histories(
 
 
 def uniform_energy(track: Track, wheel: Wheel, speed: float, settings: SolverSettings | None = None) -> float:
-    """E per support of the uniform track of ``track.reference`` [J] (one-support period)."""
+    """E per support of the uniform track of ``track.reference`` [J] (one-support period,
+    which a uniform N-support period equals exactly). Cached on its (frozen) inputs: sweeps,
+    calibrations and hotspots on the same nominal track share it; ``uniform_energy.cache_clear``
+    via :func:`clear_caches`."""
     settings = settings or SolverSettings()
-    base = track.uniform(1)
+    return _uniform_energy_cached(track.rail, track.sleeper_spacing, track.reference, wheel, speed, settings)
+
+
+@functools.lru_cache(maxsize=4096)
+def _uniform_energy_cached(
+    rail: Rail, spacing: float, support: Support, wheel: Wheel, speed: float, settings: SolverSettings
+) -> float:
+    base = Track(rail, spacing, (support,), support)
     return float(solve(base, wheel, speed, settings, _with_uniform=False).energy[0])
+
+
+def clear_caches() -> None:
+    """Forget cached uniform-track energies (benchmarks measure cold solves)."""
+    _uniform_energy_cached.cache_clear()
 
 
 def solve(
@@ -717,20 +794,22 @@ def solve(
     dd, mdd, idx, rms, rms_dd = indicators(energy)
     dd_deg = float(dd[max(track.degraded)]) if track.degraded and max(track.degraded) < dd.size else float("nan")
 
-    kern = _kernel(track, p.nt, speed, settings.method)
-    n = kern.lay.n
+    n = np.arange(-p.nt, p.nt + 1)
     Omega = 2.0 * np.pi * speed / track.period_length
     tc = np.linspace(0.0, track.period_length / speed, settings.history_points, endpoint=False)
     force = np.real(np.exp(1j * np.outer(tc, n) * Omega) @ p.F)
     static_deflection = float(np.real(-(p.theta0[p.nt, :] @ p.F) / speed))
-    th, rail_h, sleeper_h = _histories(track, speed, p, kern, settings.history_points)
+    if settings.histories:
+        th, rail_h, sleeper_h = _histories(track, speed, p, settings.history_points)
+    else:
+        th, rail_h, sleeper_h = np.zeros(0), np.zeros((track.n_supports, 0)), np.zeros((track.n_supports, 0))
     if _with_uniform:
         uni_settings = SolverSettings(
             tolerance=settings.tolerance,
             harmonics=int((p.nt - (track.n_supports - 1) // 2) // track.n_supports),
             quadrature_tolerance=settings.quadrature_tolerance,
             method=settings.method,
-            history_points=8,
+            histories=False,
         )
         e_uni = uniform_energy(track, wheel, speed, uni_settings)
     else:
@@ -939,7 +1018,7 @@ def receptance(
 
         def integrand(x: np.ndarray, w: float = w) -> np.ndarray:
             kappa = x - half
-            u = kern.apply(np.full(x.size, w), kappa, p)
+            u = kern.apply(kern.prepare(np.full(x.size, w), kappa), p)
             val = (u * np.conj(p)[None, :]).sum(axis=1) * lstar
             return np.stack([val.real, val.imag], axis=1)
 
