@@ -380,3 +380,19 @@ def test_problem_log_counts_beyond_storage() -> None:
     assert log.error_count == 1200
     assert len(log.errors) == 1000
     assert json.dumps(str(InputError.from_logs(log))).count("bad") == MAX_SHOWN
+
+
+def test_parquet_problems_use_the_same_row_numbers(tmp_path: Path) -> None:
+    frame = pd.read_csv(write(tmp_path, "p.csv", HEADER + profile_text(30)), dtype={"track": str})
+    frame.loc[17, "support_stiffness_MN_per_m"] = -2.0
+    frame.to_parquet(tmp_path / "p.parquet")
+    (p,) = errors_of(tmp_path / "p.parquet").problems
+    assert (p.row, p.column) == (19, "support_stiffness_MN_per_m")  # index 17 = row 19
+    (q,) = errors_of(write(tmp_path, "x.parquet", b"PAR1 not really")).problems
+    assert "Parquet" in q.message
+
+
+def test_header_whitespace_and_quotes_are_tolerated(tmp_path: Path) -> None:
+    header = '"line_id", track ,sleeper,chainage_m, support_stiffness_MN_per_m\n'
+    data, _ = read_profile(write(tmp_path, "p.csv", header + profile_text(3, k=45.0)))
+    assert data["ballast_stiffness"].tolist() == [45e6] * 3

@@ -270,3 +270,15 @@ def test_cli_synth(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     assert sorted(p.name for p in (tmp_path / "s").iterdir()) == ["operations.csv", "profile.csv", "truth.json"]
     assert runner.invoke(app, ["synth", str(tmp_path / "t"), "--km", "0"]).exit_code == 2
+
+
+def test_default_lengths_from_the_solver_calibration() -> None:
+    pytest.importorskip("trackdeg.model")
+    analysis = analyse_track(make_profile(dip(r=(0.3,))))
+    slow = TrackOperations("A", "1", (TrafficClass("fr", 80 / 3.6, 1200, 110e3, 1),))
+    fast = TrackOperations("A", "1", (TrafficClass("hs", 300 / 3.6, 900, 85e3, 1),))
+    (s80,) = build_sections(analysis, analysis.hotspots[0], operations=slow)
+    (s300,) = build_sections(analysis, analysis.hotspots[0], operations=fast)
+    assert s80.n1 >= 1
+    assert s300.n3 > s80.n3  # the downstream wake lengthens with speed (§3.2 in [1])
+    assert s300.track.n_supports == s300.n1 + 1 + s300.n3

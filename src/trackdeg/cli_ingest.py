@@ -57,6 +57,8 @@ def sections(
     from rich.table import Table
 
     console = Console()
+    if not console.is_terminal:
+        console = Console(width=160)  # piped or captured: do not truncate the columns
     tracks = Table(title=f"{profile.name}: {result.n_rows} rows, {len(result.summaries)} tracks")
     for col in ("line", "track", "length [m]", "sleepers", "mean k [MN/m]", "CoV", "degraded",
                 "hotspots"):

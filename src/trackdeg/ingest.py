@@ -566,7 +566,9 @@ def _csv_chunks(buffer: IO[bytes], columns: list[str], text_columns: Iterable[st
     try:
         with pd.read_csv(text, chunksize=chunk_rows, dtype=dtype, skip_blank_lines=False,
                          low_memory=False, skipinitialspace=True) as reader:
-            yield from reader
+            for chunk in reader:
+                chunk.columns = [str(c).strip() for c in chunk.columns]  # " sleeper" = "sleeper"
+                yield chunk
     except UnicodeDecodeError:
         _locate_bad_utf8(buffer, log)
     except pd.errors.EmptyDataError:

@@ -44,7 +44,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
@@ -326,7 +326,6 @@ class Section:
     traffic: str | None = None
     speed: float | None = None
     n_filled: int = 0
-    extra: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON object of ``trackdeg sections --json`` (file units: MN/m, km/h)."""
@@ -334,7 +333,8 @@ class Section:
         return {
             "line_id": h.line_id, "track": h.track,
             "first_sleeper": h.first_sleeper, "last_sleeper": h.last_sleeper,
-            "n_degraded": h.n_degraded, "r": [round(x, 4) for x in h.r],
+            "n_degraded": h.n_degraded,
+            "r": [round(x, 4) for x in h.r],  # in sleeper order, whatever the direction
             "n1": self.n1, "n3": self.n3,
             "chainage_m": round(h.chainage, 3), "chainage_end_m": round(h.chainage_end, 3),
             "baseline_MN_per_m": round(h.baseline / 1e6, 4),  # N/m -> MN/m
