@@ -27,6 +27,7 @@ from trackdeg.store import (
     StoreInputError,
     StoreSchemaError,
     downgrade,
+    evaluations,
     head_revision,
     hotspots,
     runs,
@@ -439,3 +440,23 @@ def test_documented_queries_run(store_url: str, small: SyntheticRun) -> None:
             assert rows, query
     top10 = results[0][1]
     assert [r.rank for r in top10] == list(range(1, 11))
+
+
+def test_evaluations_and_profiles_round_trip(store_url: str, small: SyntheticRun) -> None:
+    outcome = _write(store_url, small)
+    frame = evaluations(store_url, with_profiles=True)
+    assert len(frame) == len(small.evaluations)
+    assert (frame["run_id"] == outcome.run_id).all()
+    stored = {(r["hotspot_key"], r["traffic"]): r for r in frame.to_dict(orient="records")}
+    for e in small.evaluations:
+        row = stored[(e.hotspot, e.traffic)]
+        assert row["sleeper"] == list(e.sleepers)
+        # JSON keeps doubles exactly (shortest repr round-trips)
+        assert row["energy_J"] == list(e.energy_J)
+        assert row["dd_J"] == list(e.dd_J)
+        assert row["profile_chainage_m"] == list(e.chainage_m)
+        assert (row["mdd_J"], row["mdd_sleeper"], row["mdd_chainage_m"]) == (e.mdd_J, e.mdd_sleeper, e.mdd_chainage_m)
+        assert row["converged"] is True
+    plain = evaluations(store_url)
+    assert "dd_J" not in plain.columns
+    assert len(plain) == len(small.evaluations)

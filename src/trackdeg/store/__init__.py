@@ -3,7 +3,8 @@ SQLite (default, embedded) or PostgreSQL, with packaged Alembic migrations.
 
 Write API (the pipeline): :func:`write_run` with :class:`RunInput`, :class:`TrackSummaryInput`,
 :class:`HotspotInput`, :class:`EvaluationInput`; returns :class:`RunOutcome`.
-Read API: :func:`hotspots` (the ``hotspot_ranking`` view as a DataFrame), :func:`runs`.
+Read API: :func:`hotspots` (the ``hotspot_ranking`` view as a DataFrame), :func:`runs`,
+:func:`evaluations` (with the per-support profiles on request).
 Schema: :func:`upgrade`, :func:`downgrade`. See ``docs/STORE.md``.
 
 Importing this package imports SQLAlchemy and pandas; the solver never imports it.
@@ -27,7 +28,7 @@ from trackdeg.store.inputs import (
 )
 from trackdeg.store.migrate import downgrade, head_revision, upgrade
 from trackdeg.store.models import HOTSPOT_RANKING_COLUMNS, HOTSPOT_RANKING_VIEW
-from trackdeg.store.read import hotspots, runs
+from trackdeg.store.read import evaluations, hotspots, runs
 from trackdeg.store.write import write_run
 
 __all__ = [
@@ -46,6 +47,7 @@ __all__ = [
     "TrackSummaryInput",
     "compute_run_key",
     "downgrade",
+    "evaluations",
     "head_revision",
     "hotspots",
     "runs",

@@ -18,7 +18,7 @@ from typing import Any, Literal
 
 from trackdeg.store.errors import StoreInputError
 
-Direction = Literal["increasing", "decreasing"]
+Direction = Literal["up", "down"]
 
 
 def _floats(owner: str, name: str, values: Sequence[float] | Any) -> tuple[float, ...]:
@@ -213,8 +213,10 @@ class HotspotInput:
         Ballast stiffness ratio of each degraded support (length n2) [-].
     baseline_stiffness_MN_per_m : float
         Support stiffness of the surrounding (nominal) track [MN/m].
-    direction : "increasing" or "decreasing"
-        Direction of travel relative to chainage.
+    direction : "up" or "down"
+        Direction of travel of the section: ``up`` towards increasing chainage (sleeper
+        index), ``down`` the other way (as in :mod:`trackdeg.sections`). A hotspot evaluated in
+        both directions is two hotspots (two keys) with the same sleeper range.
     """
 
     key: str
@@ -228,7 +230,7 @@ class HotspotInput:
     n3: int
     r_values: Sequence[float]
     baseline_stiffness_MN_per_m: float
-    direction: Direction = "increasing"
+    direction: Direction = "up"
 
     def __post_init__(self) -> None:
         owner = f"hotspot {self.key!r}"
@@ -239,8 +241,8 @@ class HotspotInput:
             raise StoreInputError(f"{owner}: r_values has {len(r)} values, n2 = {self.n2}")
         if self.last_sleeper < self.first_sleeper:
             raise StoreInputError(f"{owner}: last_sleeper {self.last_sleeper} < first_sleeper {self.first_sleeper}")
-        if self.direction not in ("increasing", "decreasing"):
-            raise StoreInputError(f"{owner}: direction {self.direction!r}; valid: increasing, decreasing")
+        if self.direction not in ("up", "down"):
+            raise StoreInputError(f"{owner}: direction {self.direction!r}; valid: up, down")
         _finite(owner, "chainage_m", self.chainage_m)
         _finite(owner, "baseline_stiffness_MN_per_m", self.baseline_stiffness_MN_per_m, minimum=0.0)
         object.__setattr__(self, "r_values", r)

@@ -49,8 +49,9 @@ RUN_STATUSES = ("writing", "complete")
 STATUS_COMPLETE = "complete"
 STATUS_WRITING = "writing"
 
-#: Direction of travel relative to increasing chainage.
-DIRECTIONS = ("increasing", "decreasing")
+#: Direction of travel: ``up`` towards increasing chainage (sleeper index), ``down`` the other way
+#: (the vocabulary of :mod:`trackdeg.sections`).
+DIRECTIONS = ("up", "down")
 
 
 class Base(DeclarativeBase):
@@ -114,7 +115,7 @@ class HotspotRow(Base):
     __tablename__ = "hotspots"
     __table_args__ = (
         UniqueConstraint("run_id", "hotspot_key"),
-        CheckConstraint("direction IN ('increasing', 'decreasing')", name="direction"),
+        CheckConstraint("direction IN ('up', 'down')", name="direction"),
         CheckConstraint("n2 >= 1 AND n1 >= 0 AND n3 >= 0", name="section_counts"),
         Index(None, "track_id"),
     )

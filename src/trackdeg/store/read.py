@@ -25,6 +25,7 @@ from trackdeg.store.models import (
     STATUS_COMPLETE,
     EvaluationProfileRow,
     EvaluationRow,
+    HotspotRow,
     Run,
     TrackRow,
 )
@@ -180,3 +181,64 @@ def report_data(url: str | URL, run: RunRef = None) -> dict[str, Any]:
     worst_traffic = dict(zip(ranked["hotspot_id"], ranked["worst_traffic"], strict=True))
     profiles = {e["hotspot_id"]: e for e in evaluations if worst_traffic.get(e["hotspot_id"]) == e["traffic"]}
     return {"run_id": run_id, "tracks": tracks, "hotspots": ranked, "profiles": profiles}
+
+
+#: Columns of :func:`evaluations` (plus the profile lists with ``with_profiles=True``).
+EVALUATION_COLUMNS = (
+    "run_id",
+    "evaluation_id",
+    "hotspot_id",
+    "hotspot_key",
+    "line_id",
+    "track",
+    "direction",
+    "traffic",
+    "speed_kmh",
+    "unsprung_mass_kg",
+    "wheel_load_kN",
+    "axles_per_day",
+    "rms_J",
+    "mdd_J",
+    "mdd_index",
+    "mdd_sleeper",
+    "mdd_chainage_m",
+    "rms_dd_J",
+    "dd_degraded_J",
+    "uniform_energy_J",
+    "converged",
+    "achieved_tolerance",
+)
+PROFILE_COLUMNS = ("sleeper", "chainage_m", "energy_J", "dd_J")
+
+
+def evaluations(url: str | URL, run: RunRef = None, *, with_profiles: bool = False) -> pd.DataFrame:
+    """Every evaluation of ``run`` (default: the latest complete run), ordered by hotspot key
+    and traffic class: columns :data:`EVALUATION_COLUMNS`, and with ``with_profiles`` also the
+    per-support lists :data:`PROFILE_COLUMNS` (``chainage_m`` of the profile is then
+    ``profile_chainage_m``). Empty if the store holds no complete run."""
+    e, h, t = EvaluationRow, HotspotRow, TrackRow
+    columns = [
+        e.run_id,
+        e.id.label("evaluation_id"),
+        e.hotspot_id,
+        h.hotspot_key,
+        t.line_id,
+        t.track,
+        h.direction,
+        *(getattr(e, name) for name in EVALUATION_COLUMNS[7:]),
+    ]
+    names = list(EVALUATION_COLUMNS)
+    stmt = select(*columns).join(h, h.id == e.hotspot_id).join(t, t.id == h.track_id)
+    if with_profiles:
+        p = EvaluationProfileRow
+        stmt = stmt.add_columns(p.sleeper, p.chainage_m.label("profile_chainage_m"), p.energy_J, p.dd_J)
+        stmt = stmt.join(p, p.evaluation_id == e.id)
+        names += ["sleeper", "profile_chainage_m", "energy_J", "dd_J"]
+    with reading(url) as connection:
+        run_id = resolve_run(connection, run)
+        if run_id is None:
+            return pd.DataFrame({c: [] for c in names})
+        rows = connection.execute(stmt.where(e.run_id == run_id).order_by(h.hotspot_key, e.traffic)).all()
+    frame = pd.DataFrame([tuple(r) for r in rows], columns=names)
+    frame["converged"] = frame["converged"].astype(bool)
+    return frame

@@ -122,7 +122,7 @@ def synthetic_run(
                         n3=n3,
                         r_values=r,
                         baseline_stiffness_MN_per_m=baseline,
-                        direction="increasing" if ti % 2 == 0 else "decreasing",
+                        direction="up" if ti % 2 == 0 else "down",
                     )
                 )
                 for cls in traffic:

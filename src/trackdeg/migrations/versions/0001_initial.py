@@ -117,7 +117,7 @@ def upgrade() -> None:
         sa.ForeignKeyConstraint(["run_id"], ["runs.id"], name="fk_hotspots_run_id_runs", ondelete="CASCADE"),
         sa.ForeignKeyConstraint(["track_id"], ["tracks.id"], name="fk_hotspots_track_id_tracks", ondelete="CASCADE"),
         sa.UniqueConstraint("run_id", "hotspot_key", name="uq_hotspots_run_id_hotspot_key"),
-        sa.CheckConstraint("direction IN ('increasing', 'decreasing')", name="ck_hotspots_direction"),
+        sa.CheckConstraint("direction IN ('up', 'down')", name="ck_hotspots_direction"),
         sa.CheckConstraint("n2 >= 1 AND n1 >= 0 AND n3 >= 0", name="ck_hotspots_section_counts"),
     )
     op.create_index("ix_hotspots_track_id", "hotspots", ["track_id"])
