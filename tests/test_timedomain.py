@@ -289,7 +289,7 @@ def test_time_step_convergence(hotspot: Track, hotspot_300: td.TimeDomainResult)
 
 @pytest.mark.slow
 def test_lead_length_is_enough(hotspot: Track, hotspot_300: td.TimeDomainResult) -> None:
-    """Five periods instead of three change no energy by more than 0.1 % (measured 0.06 %,
+    """Five periods instead of three change no energy by more than 0.1 % (measured 0.016 %,
     the start-up transient at 300 km/h): start-up and end effects do not reach the evaluated
     period."""
     longer = td.simulate_passage(hotspot, WHEEL, 300.0 * KMH, periods=5)
@@ -300,6 +300,15 @@ def test_lead_length_is_enough(hotspot: Track, hotspot_300: td.TimeDomainResult)
 # --------------------------------------------------------------------------------------------
 # Bad settings
 # --------------------------------------------------------------------------------------------
+def test_too_few_periods_for_a_short_period_raise() -> None:
+    """With one support per period, three periods would put the wheel's start (four bays from
+    the clamped rail end) inside the evaluated period."""
+    short = Track(RAIL, L_S, (NOMINAL_SUPPORT,))
+    with pytest.raises(ParameterError, match="periods"):
+        td.simulate_passage(short, WHEEL, 100.0 * KMH, periods=3)
+    assert td.simulate_passage(short, WHEEL, 100.0 * KMH, periods=9).evaluated_period == 4
+
+
 @pytest.mark.parametrize(
     ("kwargs", "parameter"),
     [
@@ -310,6 +319,7 @@ def test_lead_length_is_enough(hotspot: Track, hotspot_300: td.TimeDomainResult)
         ({"elements_per_bay": 0}, "elements_per_bay"),
         ({"elements_per_bay": 2.5}, "elements_per_bay"),
         ({"periods": 2}, "periods"),
+        ({"periods": 4.0}, "periods"),
         ({"dt": 0.0}, "dt"),
         ({"dt": 1e-2}, "dt"),  # larger than half the element passing time
     ],

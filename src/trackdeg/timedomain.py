@@ -95,9 +95,17 @@ DEFAULT_STEPS_PER_ELEMENT = 16
 MAX_RESOLVED_FREQUENCY = 1000.0
 STEPS_PER_PERIOD = 16
 
-#: Default length of track [m] the wheel runs before reaching the evaluated period, and after
-#: leaving it: start-up transients and end reflections decay within it (checked in the tests by
-#: doubling it).
+#: Sleeper bays [-] between a clamped rail end and the wheel's start (and stop) position. Near
+#: the clamp the static deflection under the wheel is smaller (0.8 instead of 1.1 mm one bay
+#: from it); a wheel starting there drops into the track and rings, which at 300 km/h still
+#: disturbs E by 0.7 % 12 m later. Four bays (2.4 m) cut that start-up transient ten-fold
+#: (measured: 3 and 6 bays give the same energies).
+RUN_IN_BAYS = 4
+
+#: Default length of track [m] the wheel runs from its start to the evaluated period, and from
+#: it to the stop. The remaining start-up transient (static start of a moving wheel) decays with
+#: distance; on uniform nominal track at 300 km/h it disturbs E by at most 5e-4 beyond 12 m
+#: (measured at 12-24 m; < 1e-5 at 100 km/h). Checked in the tests with more periods.
 DEFAULT_LEAD_LENGTH = 15.0
 
 #: Number of Gauss-Legendre points of the element mass integration; exact for the degree-6
@@ -113,9 +121,7 @@ def _shear_parameter(rail: Rail, length: float) -> float:
     return 12.0 * rail.bending_stiffness / (rail.shear_stiffness * length**2)
 
 
-def shape_functions(
-    rail: Rail, length: float, xi: ArrayLike
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def shape_functions(rail: Rail, length: float, xi: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Interdependent-interpolation shape functions of the Timoshenko element [2].
 
     Parameters
@@ -239,11 +245,7 @@ def interior_compliance(rail: Rail, length: float, a: ArrayLike) -> NDArray[np.f
     num = (
         a_arr
         * b_arr
-        * (
-            36.0 * ei**2
-            + 3.0 * ei * s * (a_arr**2 + 3.0 * a_arr * b_arr + b_arr**2)
-            + s**2 * a_arr**2 * b_arr**2
-        )
+        * (36.0 * ei**2 + 3.0 * ei * s * (a_arr**2 + 3.0 * a_arr * b_arr + b_arr**2) + s**2 * a_arr**2 * b_arr**2)
     )
     return num / (3.0 * ei * s * length * (12.0 * ei + s * length**2))
 
@@ -317,15 +319,22 @@ def default_time_step(track: Track, speed: float, elements_per_bay: int) -> floa
       the tests by halving dt).
     """
     h = track.sleeper_spacing / elements_per_bay
-    return min(
-        h / (speed * DEFAULT_STEPS_PER_ELEMENT), 1.0 / (STEPS_PER_PERIOD * MAX_RESOLVED_FREQUENCY)
-    )
+    return min(h / (speed * DEFAULT_STEPS_PER_ELEMENT), 1.0 / (STEPS_PER_PERIOD * MAX_RESOLVED_FREQUENCY))
 
 
 def default_periods(track: Track) -> int:
     """The default number of periods [-]: the evaluated one plus enough on each side that the
-    wheel runs at least ``DEFAULT_LEAD_LENGTH`` before and after it."""
-    lead = max(1, math.ceil(DEFAULT_LEAD_LENGTH / track.period_length - 1e-12))
+    wheel runs at least ``DEFAULT_LEAD_LENGTH`` from its start to the evaluated period and
+    from there to its stop (the start is ``RUN_IN_BAYS`` into the first period)."""
+    lead_length = DEFAULT_LEAD_LENGTH + RUN_IN_BAYS * track.sleeper_spacing
+    lead = max(1, math.ceil(lead_length / track.period_length - 1e-12))
+    return 2 * lead + 1
+
+
+def _minimum_periods(track: Track) -> int:
+    """The fewest periods [-] that keep the wheel's start and stop (``RUN_IN_BAYS`` from the
+    rail ends) outside the evaluated period."""
+    lead = max(1, math.ceil(RUN_IN_BAYS / track.n_supports - 1e-12))
     return 2 * lead + 1
 
 
@@ -345,24 +354,21 @@ def _check_settings(
         raise ParameterError("speed", f"must be a finite number > 0 [m/s], got {speed!r}")
     v_cr = track.critical_speed()
     if speed >= v_cr:
-        raise ParameterError(
-            "speed", f"{speed:.4g} m/s is at or above the critical speed estimate {v_cr:.4g} m/s"
-        )
-    if (
-        isinstance(elements_per_bay, bool)
-        or not isinstance(elements_per_bay, int)
-        or elements_per_bay < 1
-    ):
-        raise ParameterError(
-            "elements_per_bay", f"must be an integer >= 1, got {elements_per_bay!r}"
-        )
-    if periods is not None and (
-        isinstance(periods, bool) or not isinstance(periods, int) or periods < 3
-    ):
-        raise ParameterError(
-            "periods",
-            f"must be an integer >= 3 (lead-in, evaluated, lead-out) or None, got {periods!r}",
-        )
+        raise ParameterError("speed", f"{speed:.4g} m/s is at or above the critical speed estimate {v_cr:.4g} m/s")
+    if isinstance(elements_per_bay, bool) or not isinstance(elements_per_bay, int) or elements_per_bay < 1:
+        raise ParameterError("elements_per_bay", f"must be an integer >= 1, got {elements_per_bay!r}")
+    if periods is not None:
+        p_min = _minimum_periods(track)
+        ok = isinstance(periods, int) and not isinstance(periods, bool) and periods >= 3
+        # the wheel starts and stops RUN_IN_BAYS from the rail ends, outside the evaluated period
+        if ok and min(periods // 2, periods - periods // 2 - 1) * track.n_supports < RUN_IN_BAYS:
+            ok = False
+        if not ok:
+            raise ParameterError(
+                "periods",
+                f"must be an integer >= {p_min} for a period of {track.n_supports} supports "
+                f"(lead-in, evaluated, lead-out) or None, got {periods!r}",
+            )
     if dt is not None:
         if not (isinstance(dt, int | float) and math.isfinite(dt)) or dt <= 0.0:
             raise ParameterError("dt", f"must be a finite number > 0 [s] or None, got {dt!r}")
@@ -505,9 +511,10 @@ def simulate_passage(
     elements_per_bay : int
         Rail elements per sleeper spacing [-]; h = l_s / elements_per_bay.
     periods : int or None
-        Periods of the track modelled [-], >= 3; the evaluated one is ``periods // 2``.
-        ``None``: :func:`default_periods` (at least ``DEFAULT_LEAD_LENGTH`` m of track on
-        each side of the evaluated period).
+        Periods of the track modelled [-], >= 3 and enough that the wheel's start and stop
+        (``RUN_IN_BAYS`` from the rail ends) lie outside the evaluated period, which is
+        ``periods // 2``. ``None``: :func:`default_periods` (the wheel runs at least
+        ``DEFAULT_LEAD_LENGTH`` m before and after the evaluated period).
     dt : float or None
         Time step [s]; ``None``: :func:`default_time_step`. At most half the element passing
         time.
@@ -524,8 +531,8 @@ def simulate_passage(
 
     Notes
     -----
-    The wheel starts over support 0 of the first period, in the static equilibrium of that
-    position, and stops over the last support of the last period. Equations of motion:
+    The wheel starts over support ``RUN_IN_BAYS`` of the first period, in the static
+    equilibrium of that position, and stops as far before the last support of the last period. Equations of motion:
     Eq. (1)-(2) for the wheel, Eqs. (3)-(4) for the rail (FE discretised), Eqs. (5)-(6) for the
     supports in [1]. The contact spring has the stiffness 1/(1/k_H + c(a)) with c the element
     interior compliance of :func:`interior_compliance` (see the module docstring), so that the
@@ -546,8 +553,8 @@ def simulate_passage(
     # ---- contact kinematics -------------------------------------------------------------
     k_h = wheel.contact_stiffness
     q = wheel.static_load
-    x0 = 0.0  # over support 0 of the first period
-    x_end = (n_sup - 1) * l_s  # over the last support
+    x0 = RUN_IN_BAYS * l_s  # start over support RUN_IN_BAYS of the first period
+    x_end = (n_sup - 1 - RUN_IN_BAYS) * l_s  # stop as far from the other end
     n_steps = math.ceil((x_end - x0) / (speed * step) - 1e-9)
     time = step * np.arange(n_steps + 1)
     x_c = x0 + speed * time
