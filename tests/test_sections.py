@@ -282,3 +282,12 @@ def test_default_lengths_from_the_solver_calibration() -> None:
     assert s80.n1 >= 1
     assert s300.n3 > s80.n3  # the downstream wake lengthens with speed (§3.2 in [1])
     assert s300.track.n_supports == s300.n1 + 1 + s300.n3
+
+
+def test_summary_and_section_keys_for_the_store() -> None:
+    analysis = analyse_track(make_profile(dip(r=(0.3,))))
+    summary = analysis.summary().to_dict()
+    assert {"line_id", "track", "length_m", "n_sleepers", "stiffness_mean_MN_per_m",
+            "stiffness_cov", "share_degraded"} <= set(summary)
+    up, down = build_sections(analysis, analysis.hotspots[0], direction="both", n1=2, n3=3)
+    assert (up.key, down.key) == ("A/1/101-101/up", "A/1/101-101/down")

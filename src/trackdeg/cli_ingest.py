@@ -66,7 +66,7 @@ def sections(
     for s in result.summaries:
         d = s.to_dict()
         tracks.add_row(s.line_id, s.track, f"{s.length:.0f}", str(s.n_sleepers),
-                       f"{d['mean_stiffness_MN_per_m']:.1f}", f"{s.cov:.3f}",
+                       f"{d['stiffness_mean_MN_per_m']:.1f}", f"{s.cov:.3f}",
                        f"{s.share_degraded:.2%}", str(s.n_hotspots))
     console.print(tracks)
     table = Table(title=f"{len(result.sections)} sections ({mode})")

@@ -218,12 +218,13 @@ class TrackSummary:
     n_runs: int
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready, in file units (MN/m)."""
+        """JSON-ready, in file units (MN/m); the keys of ``trackdeg.store``'s track summary."""
         return {"line_id": self.line_id, "track": self.track, "length_m": round(self.length, 3),
                 "n_sleepers": self.n_sleepers,
                 # N/m -> MN/m for the report
-                "mean_stiffness_MN_per_m": round(self.mean_stiffness / 1e6, 4),
-                "cov": round(self.cov, 4), "share_degraded": round(self.share_degraded, 6),
+                "stiffness_mean_MN_per_m": round(self.mean_stiffness / 1e6, 4),
+                "stiffness_cov": round(self.cov, 4),
+                "share_degraded": round(self.share_degraded, 6),
                 "n_hotspots": self.n_hotspots, "n_runs": self.n_runs}
 
 
@@ -327,6 +328,12 @@ class Section:
     speed: float | None = None
     n_filled: int = 0
 
+    @property
+    def key(self) -> str:
+        """``line_id/track/first-last/direction``: unique per section of a network."""
+        h = self.hotspot
+        return f"{h.line_id}/{h.track}/{h.first_sleeper}-{h.last_sleeper}/{self.direction}"
+
     def to_dict(self) -> dict[str, Any]:
         """The JSON object of ``trackdeg sections --json`` (file units: MN/m, km/h)."""
         h = self.hotspot
@@ -343,7 +350,7 @@ class Section:
             "traffic": self.traffic,
             "speed_kmh": None if self.speed is None else round(self.speed * 3.6, 3),  # m/s -> km/h
             "n_supports": self.track.n_supports, "n_filled": self.n_filled,
-            "rows": list(h.rows),
+            "rows": list(h.rows), "key": self.key,
         }
 
 
