@@ -303,7 +303,8 @@ class TrackProfile:
 # Generic checks
 # --------------------------------------------------------------------------------------
 def _fmt(value: float) -> str:
-    return f"{value:.6g}"
+    text = f"{value:.6g}"
+    return f"{value:.0f}" if "e+" in text else text  # 50000000, not 5e+07
 
 
 def _stiffness_hint(value: float) -> str:
