@@ -107,3 +107,47 @@ def receptance(
     for f in r.peaks_Hz:
         i = int(np.argmin(np.abs(r.frequency - f)))
         typer.echo(f"  {f:8.1f} Hz   |alpha| = {abs(r.receptance[i]):.3e} m/N")
+
+
+@app.command()
+def sweep(
+    case: CaseArg,
+    speeds: Annotated[str, typer.Option(help="START:STOP:STEP (inclusive) or a comma list [km/h].")] = "10:300:5",
+    jobs: Annotated[int, typer.Option(help="Worker processes.")] = 1,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+) -> None:
+    """The indicators over a speed range (the x-axis of every figure in the paper)."""
+    from trackdeg.sweep import parse_speeds
+    from trackdeg.sweep import sweep as run_sweep
+
+    c = _load(case)
+    try:
+        kmh = parse_speeds(speeds)
+        if kmh.size == 0:
+            raise ParameterError("speeds", "no speed given")
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", ConvergenceWarning)
+            results = run_sweep(c.track, c.wheel, kmh / 3.6, c.settings, jobs=jobs)
+    except ParameterError as exc:
+        name = "--speeds" if exc.parameter in ("speeds", "speed") else exc.parameter
+        raise fail(f"{case}: {name}: {exc.problem}") from exc
+    for w in caught:
+        typer.echo(f"warning: {w.message}", err=True)
+    out = {
+        "speed_kmh": kmh.tolist(),
+        "rms_J": [r.rms for r in results],
+        "mdd_J": [r.mdd for r in results],
+        "mdd_index": [r.mdd_index for r in results],
+        "rms_dd_J": [r.rms_dd for r in results],
+        "dd_degraded_J": [None if np.isnan(r.dd_degraded) else r.dd_degraded for r in results],
+        "uniform_energy_J": [r.uniform_energy for r in results],
+        "converged": [r.converged for r in results],
+    }
+    if as_json:
+        typer.echo(json.dumps(out))
+        return
+    typer.echo(f"{'km/h':>7} {'RMS [J]':>9} {'MDD [J]':>9} {'at':>4} {'RMS(DD)':>9} {'E_uni [J]':>9}")
+    for i, v in enumerate(kmh):
+        flag = "" if out["converged"][i] else "  (not converged)"
+        typer.echo(f"{v:7.1f} {out['rms_J'][i]:9.4f} {out['mdd_J'][i]:9.4f} {out['mdd_index'][i]:4d} "
+                   f"{out['rms_dd_J'][i]:9.4f} {out['uniform_energy_J'][i]:9.4f}{flag}")
