@@ -13,6 +13,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 import pytest
 import sqlalchemy as sa
@@ -381,6 +382,13 @@ def test_report_files(store_url: str, tmp_path: Path) -> None:
     expected_share = [t.share_degraded for t in data.tracks]
     assert table["share_degraded"].tolist() == pytest.approx(expected_share)
     assert len(pd.read_csv(folder / "hotspots.csv")) == len(data.hotspots)
+    # the line's pooled statistics equal those of all its sleepers taken together
+    (line,) = pd.read_csv(folder / "lines.csv").to_dict(orient="records")
+    every = np.concatenate([t.profile_stiffness_MN_per_m for t in data.tracks])
+    assert line["n_hotspots"] == 6
+    assert line["stiffness_mean_MN_per_m"] == pytest.approx(every.mean(), rel=1e-12)
+    assert line["stiffness_cov"] == pytest.approx(every.std() / every.mean(), rel=1e-9)
+    assert line["stiffness_min_MN_per_m"] == pytest.approx(every.min(), rel=1e-12)
     for name in ("L001_T1.png", "L001_T2.png"):
         png = (folder / name).read_bytes()
         assert png[:8] == b"\x89PNG\r\n\x1a\n"
@@ -460,3 +468,14 @@ def test_evaluations_and_profiles_round_trip(store_url: str, small: SyntheticRun
     plain = evaluations(store_url)
     assert "dd_J" not in plain.columns
     assert len(plain) == len(small.evaluations)
+
+
+def test_run_without_hotspots_is_a_run(store_url: str) -> None:
+    """A healthy network: tracks but no hotspots. The run is stored; its ranking is empty."""
+    data = synthetic_run(seed=9, lines=1, tracks_per_line=1, hotspots_per_track=0, sleepers_per_track=200)
+    assert data.hotspots == []
+    outcome = _write(store_url, data)
+    assert outcome.created
+    assert runs(store_url)["n_hotspots"].tolist() == [0]
+    assert hotspots(store_url).empty
+    assert _counts(store_url)["tracks"] == 1

@@ -4,6 +4,8 @@ Files written into ``out_dir/run-<id>/``:
 
 - ``tracks.csv``: one row per line and track: length, sleepers, hotspot count, worst score
   [J/yr], share of the length degraded, support stiffness mean / CoV / min [MN/m];
+- ``lines.csv``: the same per line (stiffness statistics pooled over the line's sleepers,
+  share degraded weighted by length);
 - ``hotspots.csv``: the run's rows of the ``hotspot_ranking`` view;
 - ``<line>_<track>.png``: support stiffness along chainage (the stored, possibly decimated
   profile) above the differential dissipation DD_i of each hotspot's worst traffic class, with
@@ -69,6 +71,38 @@ def track_table(data: dict[str, Any]) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=list(TRACK_REPORT_COLUMNS))
 
 
+def line_table(tracks: pd.DataFrame) -> pd.DataFrame:
+    """Per line, from :func:`track_table`: hotspot count, worst score, share degraded and the
+    stiffness mean and CoV of all its sleepers (pooled over the tracks, weighted by sleepers)."""
+    rows = []
+    for line_id, group in tracks.groupby("line_id", sort=True):
+        n = group["n_sleepers"].astype(float)
+        total = float(n.sum())
+        mean = float((n * group["stiffness_mean_MN_per_m"]).sum() / total) if total else float("nan")
+        std_i = group["stiffness_cov"] * group["stiffness_mean_MN_per_m"]
+        # pooled population variance: within-track variance plus spread of the track means
+        var = float((n * (std_i**2 + (group["stiffness_mean_MN_per_m"] - mean) ** 2)).sum() / total) if total else 0.0
+        length = float(group["length_m"].sum())
+        rows.append(
+            {
+                "run_id": int(group["run_id"].iloc[0]),
+                "line_id": line_id,
+                "n_tracks": len(group),
+                "length_m": length,
+                "n_sleepers": int(total),
+                "n_hotspots": int(group["n_hotspots"].sum()),
+                "worst_score_J_per_year": float(group["worst_score_J_per_year"].max()),
+                "share_degraded": float((group["share_degraded"] * group["length_m"]).sum() / length)
+                if length
+                else 0.0,
+                "stiffness_mean_MN_per_m": mean,
+                "stiffness_cov": var**0.5 / mean if mean else 0.0,
+                "stiffness_min_MN_per_m": float(group["stiffness_min_MN_per_m"].min()),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
 def _chart(track: dict[str, Any], ranked: pd.DataFrame, profiles: dict[int, Any], path: Path) -> None:
     """One PNG: stiffness (top) and DD (bottom) along chainage, hotspots shaded."""
     import matplotlib
@@ -118,9 +152,11 @@ def write_report(url: str | URL, run: RunRef = None, out_dir: Path | str = "out"
     data = report_data(url, run)
     folder = Path(out_dir) / f"run-{data['run_id']}"
     folder.mkdir(parents=True, exist_ok=True)
-    written = [folder / "tracks.csv", folder / "hotspots.csv"]
-    track_table(data).to_csv(written[0], index=False)
-    data["hotspots"].to_csv(written[1], index=False)
+    written = [folder / "lines.csv", folder / "tracks.csv", folder / "hotspots.csv"]
+    per_track = track_table(data)
+    line_table(per_track).to_csv(written[0], index=False)
+    per_track.to_csv(written[1], index=False)
+    data["hotspots"].to_csv(written[2], index=False)
     ranked: pd.DataFrame = data["hotspots"]
     for t in data["tracks"]:
         mine = ranked[(ranked["line_id"] == t["line_id"]) & (ranked["track"] == t["track"])]
