@@ -396,3 +396,9 @@ def test_header_whitespace_and_quotes_are_tolerated(tmp_path: Path) -> None:
     header = '"line_id", track ,sleeper,chainage_m, support_stiffness_MN_per_m\n'
     data, _ = read_profile(write(tmp_path, "p.csv", header + profile_text(3, k=45.0)))
     assert data["ballast_stiffness"].tolist() == [45e6] * 3
+
+
+def test_crlf_line_endings_and_trailing_blank_lines(tmp_path: Path) -> None:
+    text = (HEADER + profile_text(3)).replace("\n", "\r\n") + "\r\n\r\n"
+    data, _ = read_profile(write(tmp_path, "p.csv", text.encode()))
+    assert data["row"].tolist() == [2, 3, 4]
