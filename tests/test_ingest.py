@@ -8,6 +8,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from trackdeg.ingest import (
     BALLAST_DAMPING_RATIO,
@@ -402,3 +404,18 @@ def test_crlf_line_endings_and_trailing_blank_lines(tmp_path: Path) -> None:
     text = (HEADER + profile_text(3)).replace("\n", "\r\n") + "\r\n\r\n"
     data, _ = read_profile(write(tmp_path, "p.csv", text.encode()))
     assert data["row"].tolist() == [2, 3, 4]
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.one_of(st.floats(-10.0, 3000.0), st.floats(1e3, 1e10)))
+def test_schema_is_the_truth_for_stiffness(tmp_path: Path, value: float) -> None:
+    """A row passes the column checks exactly when the JSON Schema accepts it."""
+    row = {"line_id": "A", "track": "1", "sleeper": 1, "chainage_m": 0.0,
+           "support_stiffness_MN_per_m": value}
+    path = write(tmp_path, "h.csv", HEADER + f"A,1,1,0.0,{value!r}\n")
+    try:
+        read_profile(path)
+        ok = True
+    except InputError:
+        ok = False
+    assert ok == row_validator("profile").is_valid(row)

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from trackdeg.cli import app
@@ -291,3 +293,20 @@ def test_summary_and_section_keys_for_the_store() -> None:
             "stiffness_cov", "share_degraded"} <= set(summary)
     up, down = build_sections(analysis, analysis.hotspots[0], direction="both", n1=2, n3=3)
     assert (up.key, down.key) == ("A/1/101-101/up", "A/1/101-101/down")
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(0.0, 1.5), min_size=1, max_size=60), st.integers(0, 5))
+def test_detection_invariants(r: list[float], gap: int) -> None:
+    """Every degraded sleeper lies in exactly one hotspot; hotspots start and end degraded and
+    are more than ``gap`` sleepers apart."""
+    ratios = np.array(r)
+    spans = detect_hotspots(ratios, 0.75, gap)
+    covered = np.zeros(len(r), dtype=int)
+    for a, b in spans:
+        covered[a:b] += 1
+        assert ratios[a] < 0.75
+        assert ratios[b - 1] < 0.75
+    assert np.array_equal(covered[ratios < 0.75], np.ones(int((ratios < 0.75).sum()), dtype=int))
+    assert covered.max(initial=0) <= 1
+    assert all(b2 - a1 > gap for (_, a1), (b2, _) in zip(spans[:-1], spans[1:], strict=True))
