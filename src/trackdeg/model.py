@@ -372,9 +372,9 @@ class _StructuredKernel(_Kernel):
         out[:, :, lay.members[lay.mask]] = uf[:, :, lay.mask]
         if self.diff.size:
             yh, Z = prep["yh"], prep["Z"]
-            Vf = np.einsum("kn,ni,pn->kpi", yh, self.phi.conj(), rhs2)  # (K, P, r)
-            ZVf = np.einsum("kij,kpj->kpi", Z, Vf)
-            out -= yh[:, None, :] * np.einsum("ni,kpi->kpn", self.phi, ZVf)
+            Vf = (yh[:, None, :] * rhs2[None]) @ self.phi.conj()  # (K, P, r)
+            ZVf = np.matmul(Vf, Z.transpose(0, 2, 1))  # (K, P, r): (Z Vf) per right-hand side
+            out -= yh[:, None, :] * (ZVf @ self.phi.T)
         return out[:, 0] if rhs.ndim == 1 else out
 
     def monitor(self, prep: dict[str, np.ndarray], column: np.ndarray) -> np.ndarray:
@@ -396,13 +396,21 @@ class _StructuredKernel(_Kernel):
         for q in range(self.N):
             pos = lay.members[q][lay.mask[q]]
             acc[np.ix_(pos, pos)] += blocks[q][np.ix_(lay.mask[q], lay.mask[q])]
-        r = self.diff.size
-        if r:
-            Z, yh = prep["Z"], prep["yh"]
-            K = y.shape[0]
-            L = (weight[:, None] * yh)[:, :, None] * np.einsum("ni,kij->knj", self.phi, Z)  # (K, M, r)
-            R = yh[:, None, :] * self.phi.conj().T[None, :, :]  # (K, r, M)
-            acc -= L.transpose(1, 0, 2).reshape(self.M, K * r) @ R.reshape(K * r, self.M)
+        if self.diff.size:
+            # low-rank part: (U Z V)_nm = y_n y_m Zhat[q_n, q_m], Zhat = Phi Z Phi^H with
+            # Phi_qi = exp(-j 2 pi q d_i / N): a 2-D DFT of Z scattered onto the period
+            Z = prep["Z"]
+            K, N = y.shape[0], self.N
+            full = np.zeros((K, N, N), dtype=complex)
+            full[:, self.diff[:, None], self.diff[None, :]] = Z
+            zhat = np.fft.ifft(np.fft.fft(full, axis=1), axis=2) * N  # (K, q, p)
+            wy = weight[:, None, None] * y  # (K, N, b)
+            W = zhat[..., None] * y[:, None, :, :]  # (K, q, p, c)
+            low = np.matmul(wy.transpose(1, 2, 0), W.transpose(1, 0, 2, 3).reshape(N, K, N * b))  # (q, a, p*c)
+            low = low.reshape(N * b, N * b)
+            flat = lay.members.ravel()
+            valid = lay.mask.ravel()
+            acc[np.ix_(flat[valid], flat[valid])] -= low[np.ix_(valid, valid)]
         return acc
 
 
