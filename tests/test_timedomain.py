@@ -270,14 +270,26 @@ def test_mesh_independence(hotspot: Track, hotspot_300: td.TimeDomainResult) -> 
 
 @pytest.mark.slow
 def test_without_interior_compliance_the_energy_is_mesh_dependent(
-    hotspot: Track, monkeypatch: pytest.MonkeyPatch
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    """Shape-function interpolation alone (the trap) makes the energies mesh dependent by more
-    than 0.5 % between 2 and 4 elements per bay: the mesh-independence test above is sharp."""
+    """The trap of MODEL_NOTES, reproduced: with shape-function interpolation alone the wheel
+    runs over a spurious roughness of the element length. At 100 km/h with 4 elements per bay
+    its node-passing frequency v/h = 185 Hz sits on the ~200 Hz contact resonance and E is
+    inflated by 8 %, by 5 % with 2 elements per bay (measured). With the interior compliance
+    the same two meshes agree within 0.2 % (measured 2e-5): the mesh-independence test is
+    sharp."""
+    uniform = Track(RAIL, L_S, (NOMINAL_SUPPORT,) * 5)
+    speed = 100.0 * KMH
+
+    def energy(epb: int) -> float:
+        return float(np.mean(td.simulate_passage(uniform, WHEEL, speed, elements_per_bay=epb).energy))
+
+    fixed_2, fixed_4 = energy(2), energy(4)
+    assert fixed_2 == pytest.approx(fixed_4, rel=2e-3)
     monkeypatch.setattr(td, "interior_compliance", lambda rail, length, a: np.zeros(np.shape(a)))
-    coarse = td.simulate_passage(hotspot, WHEEL, 300.0 * KMH, elements_per_bay=2)
-    fine = td.simulate_passage(hotspot, WHEEL, 300.0 * KMH, elements_per_bay=4)
-    assert np.max(np.abs(coarse.energy / fine.energy - 1.0)) > 5e-3
+    trap_2, trap_4 = energy(2), energy(4)
+    assert trap_4 / fixed_4 - 1.0 > 0.05
+    assert abs(trap_2 / trap_4 - 1.0) > 0.02
 
 
 @pytest.mark.slow

@@ -28,14 +28,16 @@ The trap, and its fix
 Interpolating the rail deflection at the contact point with the element shape functions misses
 the kink of the deflection under a point load inside an element (for a Timoshenko beam even the
 slope jumps, by F/(kappa A G)). The wheel then runs over a spurious roughness with the element
-length as wavelength and the dissipated energy is inflated by several per cent and depends on
-the mesh. Because the shape functions are exact static solutions, the exact static deflection
-under a point load at distance a from the left node of an element of length L is the
-interpolated nodal solution (with consistent nodal loads) **plus** the deflection of a
-clamped-clamped beam of length L loaded at a (:func:`interior_compliance`). That compliance is
-put in series with k_H: the contact spring of the discrete model has the position-dependent
-stiffness 1 / (1/k_H + c(a)). At the nodes c = 0; at mid-element of 0.15 m on 54E1 it is
-about 30 % of 1/k_H, so the correction is far from small.
+length as wavelength and the dissipated energy is inflated and depends on the mesh (measured
+on uniform nominal track at 100 km/h: +5 % with 2, +8 % with 4 elements per bay, the
+node-passing frequency v/h then sitting near the ~200 Hz contact resonance). Because the shape
+functions are exact static solutions, the exact static deflection under a point load at
+distance a from the left node of an element of length L is the interpolated nodal solution
+(with consistent nodal loads) **plus** the deflection of a clamped-clamped beam of length L
+loaded at a (:func:`interior_compliance`). That compliance is put in series with k_H: the
+contact spring of the discrete model has the position-dependent stiffness 1 / (1/k_H + c(a)).
+At the nodes c = 0; at mid-element of 0.15 m on 54E1 it is about 30 % of 1/k_H, so the
+correction is far from small.
 
 Efficiency
 ----------
@@ -532,8 +534,8 @@ def simulate_passage(
     Notes
     -----
     The wheel starts over support ``RUN_IN_BAYS`` of the first period, in the static
-    equilibrium of that position, and stops as far before the last support of the last period. Equations of motion:
-    Eq. (1)-(2) for the wheel, Eqs. (3)-(4) for the rail (FE discretised), Eqs. (5)-(6) for the
+    equilibrium of that position, and stops as far before the last support of the last period.
+    Equations of motion: Eq. (1)-(2) for the wheel, Eqs. (3)-(4) for the rail (FE discretised), Eqs. (5)-(6) for the
     supports in [1]. The contact spring has the stiffness 1/(1/k_H + c(a)) with c the element
     interior compliance of :func:`interior_compliance` (see the module docstring), so that the
     static contact deflection is exact for every load position, not only at the nodes.
