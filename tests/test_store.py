@@ -93,11 +93,11 @@ def _counts(url: str) -> dict[str, int]:
         engine.dispose()
 
 
-def _query(url: str, sql: str) -> list[sa.Row[Any]]:
+def _query(url: str, sql: str) -> list[tuple[Any, ...]]:
     engine = sa.create_engine(url, poolclass=sa.pool.NullPool)
     try:
         with engine.connect() as conn:
-            return list(conn.execute(sa.text(sql)))
+            return [tuple(row) for row in conn.execute(sa.text(sql))]
     finally:
         engine.dispose()
 
@@ -182,12 +182,8 @@ def test_view_contract_in_plain_sql(store_url: str, small: SyntheticRun) -> None
 def test_stored_score_equals_sql_sum(store_url: str, small: SyntheticRun) -> None:
     """The score in the view equals Sum MDD x axles/day x 365 recomputed in SQL from the rows."""
     _write(store_url, small)
-    recomputed = dict(
-        _query(
-            store_url,
-            f'SELECT hotspot_id, SUM("mdd_J" * axles_per_day * {DAYS_PER_YEAR}) FROM evaluations GROUP BY hotspot_id',
-        )
-    )
+    sql = f'SELECT hotspot_id, SUM("mdd_J" * axles_per_day * {DAYS_PER_YEAR}) FROM evaluations GROUP BY hotspot_id'
+    recomputed: dict[int, float] = {int(r[0]): float(r[1]) for r in _query(store_url, sql)}
     frame = hotspots(store_url)
     for row in frame.itertuples(index=False):
         # rtol: float summation order differs between math.fsum and the database's SUM

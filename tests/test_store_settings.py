@@ -4,6 +4,7 @@ server needed)."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 from typer.testing import CliRunner
@@ -82,7 +83,7 @@ def test_run_key_is_order_independent_and_versioned() -> None:
 
 
 def test_hotspot_input_validation() -> None:
-    good = {
+    good: dict[str, Any] = {
         "key": "h", "line_id": "L", "track": "1", "first_sleeper": 10, "last_sleeper": 12,
         "chainage_m": 6.0, "n1": 5, "n2": 3, "n3": 5, "r_values": [0.5, 0.4, 0.5],
         "baseline_stiffness_MN_per_m": 40.0,

@@ -141,7 +141,7 @@ def rank_hotspots(loads: Iterable[TrafficLoad]) -> list[HotspotScore]:
     in_line: dict[str, int] = defaultdict(int)
     in_track: dict[tuple[str, str], int] = defaultdict(int)
     scores: list[HotspotScore] = []
-    for rank, (key, line_id, track, score, score_rms, worst, worst_mdd) in enumerate(partial, start=1):
+    for rank, (key, line_id, track, score, score_rms, worst_traffic, worst_mdd) in enumerate(partial, start=1):
         in_line[line_id] += 1
         in_track[(line_id, track)] += 1
         scores.append(
@@ -151,7 +151,7 @@ def rank_hotspots(loads: Iterable[TrafficLoad]) -> list[HotspotScore]:
                 track=track,
                 score_J_per_year=score,
                 score_rms_J_per_year=score_rms,
-                worst_traffic=worst,
+                worst_traffic=worst_traffic,
                 worst_mdd_J=worst_mdd,
                 rank=rank,
                 rank_in_line=in_line[line_id],

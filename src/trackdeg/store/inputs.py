@@ -16,12 +16,19 @@ from dataclasses import dataclass, field
 from datetime import datetime
 from typing import Any, Literal
 
+import numpy as np
+
 from trackdeg.store.errors import StoreInputError
 
 Direction = Literal["up", "down"]
 
+#: A sequence of numbers: list, tuple or 1-D numpy array (stored as a tuple).
+Floats = Sequence[float] | np.ndarray
+Ints = Sequence[int] | np.ndarray
+Flags = Sequence[bool] | np.ndarray
 
-def _floats(owner: str, name: str, values: Sequence[float] | Any) -> tuple[float, ...]:
+
+def _floats(owner: str, name: str, values: Floats) -> tuple[float, ...]:
     out = tuple(float(v) for v in values)
     for i, v in enumerate(out):
         if not math.isfinite(v):
@@ -136,8 +143,8 @@ class TrackSummaryInput:
     stiffness_mean_MN_per_m: float
     stiffness_cov: float
     share_degraded: float
-    profile_chainage_m: Sequence[float] = ()
-    profile_stiffness_MN_per_m: Sequence[float] = ()
+    profile_chainage_m: Floats = ()
+    profile_stiffness_MN_per_m: Floats = ()
 
     def __post_init__(self) -> None:
         owner = f"track {self.line_id}/{self.track}"
@@ -163,9 +170,9 @@ class TrackSummaryInput:
         cls,
         line_id: str,
         track: str,
-        chainage_m: Sequence[float],
-        stiffness_MN_per_m: Sequence[float],
-        degraded: Sequence[bool],
+        chainage_m: Floats,
+        stiffness_MN_per_m: Floats,
+        degraded: Flags,
         sleeper_spacing_m: float,
     ) -> TrackSummaryInput:
         """The summary of a per-sleeper profile: length = n sleepers x spacing, mean and CoV of
@@ -228,7 +235,7 @@ class HotspotInput:
     n1: int
     n2: int
     n3: int
-    r_values: Sequence[float]
+    r_values: Floats
     baseline_stiffness_MN_per_m: float
     direction: Direction = "up"
 
@@ -309,10 +316,10 @@ class EvaluationInput:
     uniform_energy_J: float
     converged: bool
     achieved_tolerance: float
-    sleepers: Sequence[int]
-    chainage_m: Sequence[float]
-    energy_J: Sequence[float]
-    dd_J: Sequence[float]
+    sleepers: Ints
+    chainage_m: Floats
+    energy_J: Floats
+    dd_J: Floats
 
     def __post_init__(self) -> None:
         owner = f"evaluation {self.hotspot!r}/{self.traffic!r}"

@@ -21,6 +21,7 @@ profiles and ranking in ONE transaction:
 from __future__ import annotations
 
 import time
+from collections import Counter
 from collections.abc import Sequence
 from datetime import UTC, datetime
 from typing import Any
@@ -34,6 +35,7 @@ from trackdeg.store.engine import create_store_engine, open_connection
 from trackdeg.store.errors import StoreInputError
 from trackdeg.store.inputs import (
     EvaluationInput,
+    Floats,
     HotspotInput,
     RunInput,
     RunOutcome,
@@ -56,22 +58,24 @@ MAX_PROFILE_POINTS = 5000
 
 
 def decimate_profile(
-    chainage_m: Sequence[float], stiffness: Sequence[float], max_points: int = MAX_PROFILE_POINTS
+    chainage_m: Floats, stiffness: Floats, max_points: int = MAX_PROFILE_POINTS
 ) -> tuple[int, list[float], list[float]]:
     """``(step, chainage, stiffness)``: the profile itself if it has at most ``max_points``
     points, else one point per block of ``step`` consecutive sleepers, the block's softest
     sleeper (minimum stiffness, at its own chainage), so soft spots survive decimation."""
-    n = len(stiffness)
+    x = [float(v) for v in chainage_m]
+    k = [float(v) for v in stiffness]
+    n = len(k)
     step = max(1, -(-n // max_points))  # ceil(n / max_points)
     if step == 1:
-        return 1, list(chainage_m), list(stiffness)
+        return 1, x, k
     out_x: list[float] = []
     out_k: list[float] = []
     for start in range(0, n, step):
         block = range(start, min(start + step, n))
-        i = min(block, key=lambda j: stiffness[j])
-        out_x.append(chainage_m[i])
-        out_k.append(stiffness[i])
+        i = min(block, key=k.__getitem__)
+        out_x.append(x[i])
+        out_k.append(k[i])
     return step, out_x, out_k
 
 
@@ -82,13 +86,13 @@ def _check_references(
 ) -> None:
     """:class:`StoreInputError` for duplicates, dangling references and unevaluated hotspots."""
     track_keys = [(t.line_id, t.track) for t in tracks]
-    if len(set(track_keys)) != len(track_keys):
-        dupes = sorted({k for k in track_keys if track_keys.count(k) > 1})
-        raise StoreInputError(f"track given twice: {dupes}")
+    track_twice = sorted(k for k, n in Counter(track_keys).items() if n > 1)
+    if track_twice:
+        raise StoreInputError(f"track given twice: {track_twice[:10]}")
     hotspot_keys = [h.key for h in hotspots]
-    if len(set(hotspot_keys)) != len(hotspot_keys):
-        dupes = sorted({k for k in hotspot_keys if hotspot_keys.count(k) > 1})
-        raise StoreInputError(f"hotspot key given twice: {dupes}")
+    key_twice = sorted(k for k, n in Counter(hotspot_keys).items() if n > 1)
+    if key_twice:
+        raise StoreInputError(f"hotspot key given twice: {key_twice[:10]}")
     known_tracks = set(track_keys)
     for h in hotspots:
         if (h.line_id, h.track) not in known_tracks:
