@@ -10,7 +10,9 @@ sharp enough to catch the trap described in MODEL_NOTES.
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,6 +21,7 @@ import trackdeg.timedomain as td
 from trackdeg import NOMINAL_SUPPORT, RAIL_PROFILES, Rail, Track, Wheel, hotspot_track
 from trackdeg.errors import ParameterError
 
+REFERENCE = Path(__file__).resolve().parents[1] / "validation" / "data" / "timedomain_reference.json"
 RAIL = RAIL_PROFILES["54E1"]
 WHEEL = Wheel()
 KMH = 1.0 / 3.6  # factor converting km/h to m/s
@@ -259,6 +262,18 @@ def test_contact_force_mean_is_minus_q(hotspot: Track, hotspot_300: td.TimeDomai
     window = (res.contact_position >= 0.0) & (res.contact_position <= hotspot.period_length)
     mean = float(np.mean(res.contact_force[window]))
     assert mean == pytest.approx(-WHEEL.static_load, rel=1e-3)
+
+
+def test_committed_reference_matches_the_code(hotspot_300: td.TimeDomainResult) -> None:
+    """validation/data/timedomain_reference.json was made by this code: its coarse-mesh 300 km/h
+    energies (the default settings) are reproduced. rtol 1e-8: only round-off may differ
+    between machines (sparse LU and BLAS summation order)."""
+    payload = json.loads(REFERENCE.read_text())
+    case = next(c for c in payload["cases"] if c["speed_kmh"] == 300.0)
+    assert case["coarse"]["dt_s"] == hotspot_300.dt
+    assert case["coarse"]["periods"] == hotspot_300.periods
+    np.testing.assert_allclose(hotspot_300.energy, case["energy_coarse_J"], rtol=1e-8)
+    assert case["max_abs_mesh_difference_rel"] < 2e-3
 
 
 @pytest.mark.slow
