@@ -107,3 +107,15 @@ def test_decimation_keeps_the_softest_sleeper() -> None:
     assert min(k) == 12.0
     assert x[k.index(12.0)] == chainage[7_777]
     assert decimate_profile(chainage[:50], stiffness[:50], max_points=1000)[0] == 1
+
+
+def test_store_url_none_means_configured_store(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    from trackdeg.store import hotspots, upgrade
+
+    target = tmp_path / "configured.db"
+    monkeypatch.setenv("TRACKDEG_DB_URL", f"sqlite:///{target}")
+    upgrade(None)
+    assert target.exists()
+    assert hotspots(None).empty
+    result = runner.invoke(app, ["runs"])  # no --db: the environment's store
+    assert result.exit_code == 0, result.output

@@ -18,7 +18,7 @@ from sqlalchemy.engine import URL, Connection, Engine, make_url
 from sqlalchemy.exc import ArgumentError, DBAPIError, NoSuchModuleError
 from sqlalchemy.pool import NullPool, StaticPool
 
-from trackdeg.settings import PASSWORD_MASK, get_settings, mask_url
+from trackdeg.settings import PASSWORD_MASK, get_settings, mask_url, resolve_db_url
 from trackdeg.store.errors import StoreConnectionError, StoreSchemaError, StoreURLError
 
 #: Database kinds the store supports (SQLAlchemy backend names).
@@ -26,9 +26,12 @@ SUPPORTED_BACKENDS = ("sqlite", "postgresql")
 _URL_EXAMPLES = "sqlite:///trackdeg.db or postgresql+psycopg://user:password@host:5432/dbname"
 
 
-def parse_url(url: str | URL) -> URL:
+def parse_url(url: str | URL | None) -> URL:
     """``url`` as a SQLAlchemy :class:`URL`; :class:`StoreURLError` if it is not one or names
-    an unsupported database."""
+    an unsupported database. ``None`` is the configured store (``TRACKDEG_DB_URL``, else
+    ``sqlite:///trackdeg.db``; :func:`trackdeg.settings.resolve_db_url`)."""
+    if url is None:
+        url = resolve_db_url(None)
     try:
         parsed = make_url(url)
     except (ArgumentError, ValueError):
@@ -50,7 +53,7 @@ def is_memory_sqlite(url: URL) -> bool:
     return url.get_backend_name() == "sqlite" and url.database in (None, "", ":memory:")
 
 
-def create_store_engine(url: str | URL, *, write: bool = False) -> Engine:
+def create_store_engine(url: str | URL | None, *, write: bool = False) -> Engine:
     """An :class:`Engine` for the store at ``url``; ``write=True`` makes SQLite transactions
     take the write lock at ``BEGIN`` (``BEGIN IMMEDIATE``)."""
     parsed = parse_url(url)

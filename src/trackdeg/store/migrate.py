@@ -63,14 +63,14 @@ def migrate_connection(connection: Connection, revision: str = "head") -> str | 
         return current_revision(connection)
 
 
-def upgrade(url: str | URL, revision: str = "head") -> str | None:
+def upgrade(url: str | URL | None, revision: str = "head") -> str | None:
     """Upgrade the store at ``url`` to ``revision`` (default: the newest); returns the revision
     the database is at afterwards. Creates the schema in an empty database."""
     with open_connection(create_store_engine(url, write=True)) as connection:
         return migrate_connection(connection, revision)
 
 
-def downgrade(url: str | URL, revision: str = "base") -> str | None:
+def downgrade(url: str | URL | None, revision: str = "base") -> str | None:
     """Downgrade the store at ``url`` to ``revision`` (default ``base``: drops every table and
     the view, with their data); returns the revision afterwards."""
     with open_connection(create_store_engine(url, write=True)) as connection:

@@ -54,7 +54,7 @@ RUNS_COLUMNS = (
 
 
 @contextmanager
-def reading(url: str | URL) -> Iterator[Connection]:
+def reading(url: str | URL | None) -> Iterator[Connection]:
     """A connection to an existing store at the current schema revision (else
     :class:`StoreSchemaError`)."""
     parsed = parse_url(url)
@@ -105,7 +105,9 @@ def _ranked(connection: Connection, run_id: int, top: int | None, line: str | No
     return pd.DataFrame([tuple(r) for r in rows], columns=list(HOTSPOT_RANKING_COLUMNS))
 
 
-def hotspots(url: str | URL, run: RunRef = None, top: int | None = None, line: str | None = None) -> pd.DataFrame:
+def hotspots(
+    url: str | URL | None, run: RunRef = None, top: int | None = None, line: str | None = None
+) -> pd.DataFrame:
     """The ranked hotspots of ``run`` (default: the latest complete run) from the view
     ``hotspot_ranking``, ordered by rank; ``line`` keeps one line only (ranks stay the run's),
     ``top`` the first ``top`` rows. Columns: :data:`HOTSPOT_RANKING_COLUMNS`. Empty (with those
@@ -119,7 +121,7 @@ def hotspots(url: str | URL, run: RunRef = None, top: int | None = None, line: s
         return _ranked(connection, run_id, top, line)
 
 
-def runs(url: str | URL) -> pd.DataFrame:
+def runs(url: str | URL | None) -> pd.DataFrame:
     """Every complete run, newest first, with its provenance and timings: columns
     :data:`RUNS_COLUMNS` (``duration_s`` = finished_at - started_at of the pipeline [s],
     ``write_s`` = time spent writing it [s])."""
@@ -148,7 +150,7 @@ def _rows(connection: Connection, stmt: Any) -> list[dict[str, Any]]:
     return [dict(row._mapping) for row in connection.execute(stmt)]
 
 
-def report_data(url: str | URL, run: RunRef = None) -> dict[str, Any]:
+def report_data(url: str | URL | None, run: RunRef = None) -> dict[str, Any]:
     """Everything :mod:`trackdeg.store.report` draws for one run: ``run_id``, ``tracks`` (one
     dict per track row, with its decimated stiffness profile), ``hotspots`` (the view's rows)
     and ``profiles`` (per hotspot id, the dissipation profile of its worst traffic class).
@@ -211,7 +213,7 @@ EVALUATION_COLUMNS = (
 PROFILE_COLUMNS = ("sleeper", "chainage_m", "energy_J", "dd_J")
 
 
-def evaluations(url: str | URL, run: RunRef = None, *, with_profiles: bool = False) -> pd.DataFrame:
+def evaluations(url: str | URL | None, run: RunRef = None, *, with_profiles: bool = False) -> pd.DataFrame:
     """Every evaluation of ``run`` (default: the latest complete run), ordered by hotspot key
     and traffic class: columns :data:`EVALUATION_COLUMNS`, and with ``with_profiles`` also the
     per-support lists :data:`PROFILE_COLUMNS` (``chainage_m`` of the profile is then

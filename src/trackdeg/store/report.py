@@ -146,7 +146,7 @@ def _chart(track: dict[str, Any], ranked: pd.DataFrame, profiles: dict[int, Any]
         plt.close(fig)
 
 
-def write_report(url: str | URL, run: RunRef = None, out_dir: Path | str = "out") -> list[Path]:
+def write_report(url: str | URL | None, run: RunRef = None, out_dir: Path | str = "out") -> list[Path]:
     """Write the report of ``run`` (default: the latest complete run) under
     ``out_dir/run-<id>/``; returns the files written (CSV files first)."""
     data = report_data(url, run)

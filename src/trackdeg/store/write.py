@@ -136,7 +136,7 @@ def _existing_run(connection: Connection, run_key: str) -> int | None:
 
 
 def write_run(
-    url: str | URL,
+    url: str | URL | None,
     run: RunInput,
     tracks: Sequence[TrackSummaryInput],
     hotspots: Sequence[HotspotInput],
