@@ -20,8 +20,15 @@ Model (SI units, displacements positive **downward**, the wheel travels towards 
   wheel** (mean -Q, compression); the rail is loaded by -F_c at x = vt (Eq. 3). The spring
   takes tension as well (no loss of contact), as in the linear model of [1].
 - Time integration: Newmark average acceleration (gamma = 1/2, beta = 1/4), unconditionally
-  stable and free of numerical damping. The wheel starts in the static equilibrium of its start
-  position.
+  stable and free of numerical damping. The wheel starts ``RUN_IN_BAYS`` from the rail end in
+  the static equilibrium of that position and runs at least ``DEFAULT_LEAD_LENGTH`` before it
+  reaches the evaluated period (the middle one) and after it leaves it.
+
+Accuracy (measured, nominal 54E1 track with one support at r = 0.25, N = 33, default settings):
+4 vs 8 elements per bay differ by <= 2e-5 (100 km/h) and 1.7e-4 (300 km/h) on every E_i;
+halving dt changes E_i by <= 1.4e-4; 5 instead of 3 periods by <= 1.6e-4 (300 km/h). A run
+takes about 1.5 s at 300 km/h and 4 s at 100 km/h on one core. The validation data are made by
+``validation/make_timedomain_reference.py``.
 
 The trap, and its fix
 ---------------------
