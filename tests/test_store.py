@@ -475,3 +475,19 @@ def test_run_without_hotspots_is_a_run(store_url: str) -> None:
     assert runs(store_url)["n_hotspots"].tolist() == [0]
     assert hotspots(store_url).empty
     assert _counts(store_url)["tracks"] == 1
+
+
+def test_unknown_schema_revision_is_refused(store_url: str, small: SyntheticRun) -> None:
+    upgrade(store_url)
+    engine = sa.create_engine(store_url, poolclass=sa.pool.NullPool)
+    try:
+        with engine.begin() as conn:
+            conn.execute(sa.text("UPDATE alembic_version SET version_num = '9999_future'"))
+    finally:
+        engine.dispose()
+    with pytest.raises(StoreSchemaError, match="does not know"):
+        _write(store_url, small)
+    result = runner.invoke(app, ["db", "upgrade", "--db", store_url])
+    assert result.exit_code == 2
+    assert "9999_future" in result.output
+    assert runner.invoke(app, ["hotspots", "--db", store_url]).exit_code == 2

@@ -46,6 +46,13 @@ def head_revision() -> str:
     return head
 
 
+@cache
+def known_revisions() -> frozenset[str]:
+    """Every revision shipped with this version of trackdeg."""
+    script = ScriptDirectory.from_config(alembic_config())
+    return frozenset(rev.revision for rev in script.walk_revisions())
+
+
 def current_revision(connection: Connection) -> str | None:
     """The revision the database at ``connection`` is at (``None``: no trackdeg schema)."""
     return MigrationContext.configure(connection).get_current_revision()
@@ -58,7 +65,14 @@ def migrate_connection(connection: Connection, revision: str = "head") -> str | 
         if connection.dialect.name == "postgresql":
             connection.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": MIGRATION_LOCK_KEY})
         target = head_revision() if revision == "head" else revision
-        if current_revision(connection) != target:
+        current = current_revision(connection)
+        if current is not None and current not in known_revisions():
+            raise StoreSchemaError(
+                f"database {mask_url(connection.engine.url)} is at schema revision {current!r}, "
+                f"which this trackdeg does not know (written by a newer version?); "
+                f"known revisions: {', '.join(sorted(known_revisions()))}"
+            )
+        if current != target:
             command.upgrade(alembic_config(connection), revision)
         return current_revision(connection)
 
