@@ -3,14 +3,16 @@
 Each run written is a synthetic network (:func:`trackdeg.store.synthetic.synthetic_run`):
 ``--lines`` x 2 tracks x ``--hotspots`` hotspots x 3 traffic classes, each evaluation with its
 per-support profile of N1 + N2 + N3 (about 25) supports, each track with a 1500-sleeper
-stiffness profile. Timed: :func:`trackdeg.store.write_run` only (one transaction per run,
+stiffness profile (``--sleepers``). Timed: :func:`trackdeg.store.write_run` only (one transaction per run,
 schema check included); input generation is not timed. The first write (which creates the
 schema) is reported apart.
 
 PostgreSQL: the server of ``TRACKDEG_TEST_PG_URL`` (via :class:`trackdeg.settings.Settings`);
 a temporary database is created there and dropped afterwards. Without it, SQLite only.
 
-    .venv/bin/python benchmarks/bench_store.py [--runs 5] [--lines 4] [--hotspots 25]
+    .venv/bin/python benchmarks/bench_store.py [--runs 5] [--lines 4] [--hotspots 25] [--sleepers 1500]
+    # a 1,000 km network in one run: 1.68 M sleepers, 3200 hotspots, 9600 evaluations
+    .venv/bin/python benchmarks/bench_store.py --runs 2 --lines 20 --hotspots 80 --sleepers 42000
 """
 
 from __future__ import annotations
@@ -80,17 +82,24 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=5, help="runs written per database")
     parser.add_argument("--lines", type=int, default=4, help="lines per run (2 tracks each)")
     parser.add_argument("--hotspots", type=int, default=25, help="hotspots per track")
+    parser.add_argument("--sleepers", type=int, default=1500, help="sleepers per track")
     args = parser.parse_args()
 
     runs = [
-        synthetic_run(seed=s, lines=args.lines, tracks_per_line=2, hotspots_per_track=args.hotspots)
+        synthetic_run(
+            seed=s,
+            lines=args.lines,
+            tracks_per_line=2,
+            hotspots_per_track=args.hotspots,
+            sleepers_per_track=args.sleepers,
+        )
         for s in range(args.runs)
     ]
     per_run = len(runs[0].evaluations)
     n_support = len(runs[0].evaluations[0].sleepers)
     print(
         f"{args.runs} runs x {per_run} evaluations ({len(runs[0].hotspots)} hotspots x 3 classes, "
-        f"{n_support} supports per profile)"
+        f"{n_support} supports per profile, {2 * args.lines * args.sleepers} sleepers)"
     )
     targets: list[tuple[str, object]] = [("sqlite", _sqlite())]
     pg = get_settings().test_pg_url

@@ -26,6 +26,7 @@ from collections.abc import Sequence
 from datetime import UTC, datetime
 from typing import Any
 
+import numpy as np
 from sqlalchemy import insert, select, update
 from sqlalchemy.engine import URL, Connection
 from sqlalchemy.exc import IntegrityError
@@ -63,20 +64,15 @@ def decimate_profile(
     """``(step, chainage, stiffness)``: the profile itself if it has at most ``max_points``
     points, else one point per block of ``step`` consecutive sleepers, the block's softest
     sleeper (minimum stiffness, at its own chainage), so soft spots survive decimation."""
-    x = [float(v) for v in chainage_m]
-    k = [float(v) for v in stiffness]
-    n = len(k)
-    step = max(1, -(-n // max_points))  # ceil(n / max_points)
+    x = np.asarray(chainage_m, dtype=float)
+    k = np.asarray(stiffness, dtype=float)
+    step = max(1, -(-k.size // max_points))  # ceil(n / max_points)
     if step == 1:
-        return 1, x, k
-    out_x: list[float] = []
-    out_k: list[float] = []
-    for start in range(0, n, step):
-        block = range(start, min(start + step, n))
-        i = min(block, key=k.__getitem__)
-        out_x.append(x[i])
-        out_k.append(k[i])
-    return step, out_x, out_k
+        return 1, x.tolist(), k.tolist()
+    # blocks of `step` sleepers (the last one padded with +inf), the softest of each
+    blocks = np.pad(k, (0, -k.size % step), constant_values=np.inf).reshape(-1, step)
+    softest = np.argmin(blocks, axis=1) + step * np.arange(blocks.shape[0])
+    return step, x[softest].tolist(), k[softest].tolist()
 
 
 def _check_references(
