@@ -23,6 +23,7 @@ from trackdeg.cli import app
 from trackdeg.ranking import DAYS_PER_YEAR
 from trackdeg.store import (
     HOTSPOT_RANKING_COLUMNS,
+    NETWORK_RANKING_COLUMNS,
     RunInput,
     RunNotFoundError,
     StoreInputError,
@@ -31,6 +32,7 @@ from trackdeg.store import (
     evaluations,
     head_revision,
     hotspots,
+    network_hotspots,
     runs,
     upgrade,
     write_run,
@@ -332,7 +334,7 @@ def test_upgrade_downgrade_upgrade(store_url: str, small: SyntheticRun) -> None:
     try:
         inspector = sa.inspect(engine)
         assert set(TABLES) <= set(inspector.get_table_names())
-        assert "hotspot_ranking" in inspector.get_view_names()
+        assert {"hotspot_ranking", "network_ranking"} <= set(inspector.get_view_names())
         assert downgrade(store_url) is None
         inspector = sa.inspect(engine)
         assert set(inspector.get_table_names()) <= {"alembic_version"}
@@ -491,3 +493,42 @@ def test_unknown_schema_revision_is_refused(store_url: str, small: SyntheticRun)
     assert result.exit_code == 2
     assert "9999_future" in result.output
     assert runner.invoke(app, ["hotspots", "--db", store_url]).exit_code == 2
+
+
+def test_network_ranking_takes_each_track_from_its_latest_run(store_url: str, small: SyntheticRun) -> None:
+    first = _write(store_url, small)  # lines L001 and L002
+    relook = synthetic_run(seed=2, lines=1, sleepers_per_track=400)  # L001 re-assessed later
+    second = _write(store_url, relook)
+    network = network_hotspots(store_url)
+    assert tuple(network.columns) == NETWORK_RANKING_COLUMNS
+    assert set(zip(network["line_id"], network["run_id"], strict=True)) == {
+        ("L001", second.run_id),
+        ("L002", first.run_id),
+    }
+    expected = len(relook.hotspots) + sum(h.line_id == "L002" for h in small.hotspots)
+    assert network["network_rank"].tolist() == list(range(1, expected + 1))
+    assert network["score_J_per_year"].is_monotonic_decreasing
+    only = network_hotspots(store_url, line="L002", top=2)
+    assert set(only["line_id"]) == {"L002"}
+    assert len(only) == 2
+    result = runner.invoke(app, ["hotspots", "--db", store_url, "--network", "--json"])
+    assert result.exit_code == 0, result.output
+    assert [r["network_rank"] for r in json.loads(result.stdout)] == network["network_rank"].tolist()
+    clash = runner.invoke(app, ["hotspots", "--db", store_url, "--network", "--run", "1"])
+    assert clash.exit_code == 2
+
+
+def test_downgrade_one_revision_keeps_data(store_url: str, small: SyntheticRun) -> None:
+    _write(store_url, small)
+    before = hotspots(store_url)
+    assert downgrade(store_url, "0001") == "0001"
+    engine = sa.create_engine(store_url, poolclass=sa.pool.NullPool)
+    try:
+        views = set(sa.inspect(engine).get_view_names())
+    finally:
+        engine.dispose()
+    assert views == {"hotspot_ranking"}
+    with pytest.raises(StoreSchemaError, match="revision 0001"):
+        hotspots(store_url)  # readers want the newest schema
+    assert upgrade(store_url) == head_revision()
+    pd.testing.assert_frame_equal(hotspots(store_url), before)

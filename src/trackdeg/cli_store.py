@@ -108,14 +108,23 @@ def hotspots_command(
     line: Annotated[str | None, typer.Option("--line", help="Only this line id.")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON records.")] = False,
     as_csv: Annotated[bool, typer.Option("--csv", help="Print CSV.")] = False,
+    network: Annotated[
+        bool,
+        typer.Option("--network", help="The network as it stands: every track from its latest run, ranked together."),
+    ] = False,
 ) -> None:
     """The ranked hotspots of a run (by yearly differential dissipation, J/yr)."""
     from trackdeg.settings import resolve_db_url
-    from trackdeg.store.read import hotspots
+    from trackdeg.store.read import hotspots, network_hotspots
 
     if as_json and as_csv:
         raise fail("--json and --csv exclude each other; choose one (or neither for a table)")
-    frame = _store_call(hotspots, resolve_db_url(db), run=run, top=top, line=line)
+    if network and run is not None:
+        raise fail("--network and --run exclude each other (--network spans the latest run of every track)")
+    if network:
+        frame = _store_call(network_hotspots, resolve_db_url(db), top=top, line=line)
+    else:
+        frame = _store_call(hotspots, resolve_db_url(db), run=run, top=top, line=line)
     if as_json:
         typer.echo(_records_json(frame))
     elif as_csv:
@@ -124,8 +133,9 @@ def hotspots_command(
         typer.echo("no hotspots (the store holds no complete run, or none on that line)", err=True)
     else:
         run_ids = sorted(set(frame["run_id"]))
-        typer.echo(f"run {', '.join(str(r) for r in run_ids)}: {len(frame)} hotspot(s)")
-        typer.echo(frame[list(TABLE_COLUMNS)].to_string(index=False))
+        typer.echo(f"run(s) {', '.join(str(r) for r in run_ids)}: {len(frame)} hotspot(s)")
+        columns = (["network_rank", "run_id"] if network else []) + list(TABLE_COLUMNS)
+        typer.echo(frame[columns].to_string(index=False))
 
 
 @app.command("report")

@@ -4,7 +4,8 @@ SQLite (default, embedded) or PostgreSQL, with packaged Alembic migrations.
 Write API (the pipeline): :func:`write_run` with :class:`RunInput`, :class:`TrackSummaryInput`,
 :class:`HotspotInput`, :class:`EvaluationInput`; returns :class:`RunOutcome`.
 Read API: :func:`hotspots` (the ``hotspot_ranking`` view as a DataFrame), :func:`runs`,
-:func:`evaluations` (with the per-support profiles on request).
+:func:`evaluations` (with the per-support profiles on request), :func:`network_hotspots` (the
+``network_ranking`` view: every track from its latest run, ranked together).
 Schema: :func:`upgrade`, :func:`downgrade`. See ``docs/STORE.md``.
 
 Every function takes the store URL first; ``None`` means the configured store
@@ -30,13 +31,20 @@ from trackdeg.store.inputs import (
     compute_run_key,
 )
 from trackdeg.store.migrate import downgrade, head_revision, upgrade
-from trackdeg.store.models import HOTSPOT_RANKING_COLUMNS, HOTSPOT_RANKING_VIEW
-from trackdeg.store.read import evaluations, hotspots, runs
+from trackdeg.store.models import (
+    HOTSPOT_RANKING_COLUMNS,
+    HOTSPOT_RANKING_VIEW,
+    NETWORK_RANKING_COLUMNS,
+    NETWORK_RANKING_VIEW,
+)
+from trackdeg.store.read import evaluations, hotspots, network_hotspots, runs
 from trackdeg.store.write import write_run
 
 __all__ = [
     "HOTSPOT_RANKING_COLUMNS",
     "HOTSPOT_RANKING_VIEW",
+    "NETWORK_RANKING_COLUMNS",
+    "NETWORK_RANKING_VIEW",
     "EvaluationInput",
     "HotspotInput",
     "RunInput",
@@ -53,6 +61,7 @@ __all__ = [
     "evaluations",
     "head_revision",
     "hotspots",
+    "network_hotspots",
     "runs",
     "upgrade",
     "write_run",

@@ -222,3 +222,8 @@ HOTSPOT_RANKING_COLUMNS = (
     "hotspot_id",
     "run_key",
 )
+
+#: The view of the network as it stands: each (line_id, track) from its latest complete run,
+#: all ranked together (``network_rank``); created by ``versions/0002_network_ranking.py``.
+NETWORK_RANKING_VIEW = "network_ranking"
+NETWORK_RANKING_COLUMNS = ("network_rank", *HOTSPOT_RANKING_COLUMNS)

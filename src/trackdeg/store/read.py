@@ -22,6 +22,8 @@ from trackdeg.store.migrate import require_current_schema
 from trackdeg.store.models import (
     HOTSPOT_RANKING_COLUMNS,
     HOTSPOT_RANKING_VIEW,
+    NETWORK_RANKING_COLUMNS,
+    NETWORK_RANKING_VIEW,
     STATUS_COMPLETE,
     EvaluationProfileRow,
     EvaluationRow,
@@ -119,6 +121,28 @@ def hotspots(
         if run_id is None:
             return pd.DataFrame({c: [] for c in HOTSPOT_RANKING_COLUMNS})
         return _ranked(connection, run_id, top, line)
+
+
+def network_hotspots(url: str | URL | None, top: int | None = None, line: str | None = None) -> pd.DataFrame:
+    """The network as it stands, from the view ``network_ranking``: every (line, track) taken
+    from the latest complete run that assessed it, all ranked together (``network_rank``, then
+    the columns of :data:`HOTSPOT_RANKING_COLUMNS`, whose ``rank`` is the rank in its own run).
+    ``line`` keeps one line (network ranks stay), ``top`` the first ``top`` rows."""
+    if top is not None and top < 1:
+        raise ValueError(f"top must be >= 1, got {top}")
+    columns = ", ".join(f'"{c}"' for c in NETWORK_RANKING_COLUMNS)
+    sql = f"SELECT {columns} FROM {NETWORK_RANKING_VIEW}"
+    params: dict[str, Any] = {}
+    if line is not None:
+        sql += " WHERE line_id = :line"
+        params["line"] = line
+    sql += " ORDER BY network_rank"
+    if top is not None:
+        sql += " LIMIT :top"
+        params["top"] = int(top)
+    with reading(url) as connection:
+        rows = connection.execute(text(sql), params).all()
+    return pd.DataFrame([tuple(r) for r in rows], columns=list(NETWORK_RANKING_COLUMNS))
 
 
 def runs(url: str | URL | None) -> pd.DataFrame:
