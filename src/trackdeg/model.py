@@ -305,6 +305,11 @@ class _StructuredKernel(_Kernel):
         # phases exp(-j 2 pi q_n d_i / N): (M, r)
         self.phi = np.exp(-2j * np.pi * np.outer(lay.cls, self.diff) / self.N)
         self.diff_arrays = tuple(a[self.diff] for a in self.arrays)
+        # where each entry of the (N, b, b) class blocks goes in the (M, M) matrix
+        b = lay.members.shape[1]
+        q, a, c = np.meshgrid(np.arange(self.N), np.arange(b), np.arange(b), indexing="ij")
+        ok = lay.mask[q, a] & lay.mask[q, c]
+        self._block_index = (lay.members[q, a][ok], lay.members[q, c][ok], np.flatnonzero(ok))
 
     def _uniform(self, omega: np.ndarray, shift: np.ndarray) -> tuple[np.ndarray, ...]:
         """Per class: y (K, N, b), diagonal (K, N, b), g D (K, N), Y (K, N), g (K,)."""
@@ -342,7 +347,7 @@ class _StructuredKernel(_Kernel):
         lag = np.mod(self.diff[:, None] - self.diff[None, :], self.N)
         Kmat = c[:, lag]  # (K, r, r)
         A = self.lstar * np.eye(r)[None] + dG[:, :, None] * Kmat
-        return np.linalg.solve(A, np.broadcast_to(np.eye(r), (K, r, r)) * dG[:, None, :])
+        return np.linalg.inv(A) * dG[:, None, :]  # (l* I + dG K)^-1 diag(dG)
 
     def _scatter_y(self, y: np.ndarray) -> np.ndarray:
         """y per class (K, N, b) -> per harmonic (K, M)."""
@@ -386,28 +391,34 @@ class _StructuredKernel(_Kernel):
     def integral(self, prep: dict[str, np.ndarray], weight: np.ndarray) -> np.ndarray:
         lay = self.lay
         y, diag, gD = prep["y"], prep["diag"], prep["gD"]
-        # block part: sum_k w_k Theta_u,k per class
-        blocks = -np.einsum("k,kn,kna,knb->nab", weight, gD, y, y)
-        dsum = np.einsum("k,kna->na", weight, diag)
+        # block part: sum_k w_k Theta_u,k per class, (N, b, b)
+        wy = (weight[:, None] * gD)[:, :, None] * y  # (K, N, b)
+        blocks = -np.matmul(y.transpose(1, 2, 0), wy.transpose(1, 0, 2))
         b = y.shape[-1]
         ia = np.arange(b)
-        blocks[:, ia, ia] = dsum
+        blocks[:, ia, ia] = np.tensordot(weight, diag, axes=(0, 0))
         acc = np.zeros((self.M, self.M), dtype=complex)
-        for q in range(self.N):
-            pos = lay.members[q][lay.mask[q]]
-            acc[np.ix_(pos, pos)] += blocks[q][np.ix_(lay.mask[q], lay.mask[q])]
-        if self.diff.size:
-            # low-rank part: (U Z V)_nm = y_n y_m Zhat[q_n, q_m], Zhat = Phi Z Phi^H with
+        rows, cols, src = self._block_index
+        acc[rows, cols] = blocks.reshape(-1)[src]
+        r = self.diff.size
+        K, N = y.shape[0], self.N
+        if r and r * self.M**2 <= N * N * (2.0 * np.log2(N) + 2 * b) + N * b * b * N:
+            # few differing supports: sum_k w_k (U_k Z_k)(V_k), one (M x K r)(K r x M) product
+            Z, yh = prep["Z"], prep["yh"]
+            L = (weight[:, None] * yh)[:, :, None] * np.einsum("ni,kij->knj", self.phi, Z)  # (K, M, r)
+            R = yh[:, None, :] * self.phi.conj().T[None, :, :]  # (K, r, M)
+            acc -= L.transpose(1, 0, 2).reshape(self.M, K * r) @ R.reshape(K * r, self.M)
+        elif r:
+            # many: (U Z V)_nm = y_n y_m Zhat[q_n, q_m], Zhat = Phi Z Phi^H with
             # Phi_qi = exp(-j 2 pi q d_i / N): a 2-D DFT of Z scattered onto the period
             Z = prep["Z"]
-            K, N = y.shape[0], self.N
             full = np.zeros((K, N, N), dtype=complex)
             full[:, self.diff[:, None], self.diff[None, :]] = Z
             zhat = np.fft.ifft(np.fft.fft(full, axis=1), axis=2) * N  # (K, q, p)
-            wy = weight[:, None, None] * y  # (K, N, b)
-            W = zhat[..., None] * y[:, None, :, :]  # (K, q, p, c)
-            low = np.matmul(wy.transpose(1, 2, 0), W.transpose(1, 0, 2, 3).reshape(N, K, N * b))  # (q, a, p*c)
-            low = low.reshape(N * b, N * b)
+            wy = np.ascontiguousarray((weight[:, None, None] * y).transpose(1, 2, 0))  # (q, a, K)
+            # W[q, k, p, c] = Zhat[k, q, p] y[k, p, c], contiguous so that matmul goes to BLAS
+            W = zhat.transpose(1, 0, 2)[..., None] * y[None, :, :, :]
+            low = np.matmul(wy, W.reshape(N, K, N * b)).reshape(N * b, N * b)  # (q a, p c)
             flat = lay.members.ravel()
             valid = lay.mask.ravel()
             acc[np.ix_(flat[valid], flat[valid])] -= low[np.ix_(valid, valid)]

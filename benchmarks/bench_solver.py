@@ -1,0 +1,140 @@
+"""Solver benchmarks (issues 2 and 6, targets 1-3). Prints the figures; asserts nothing.
+
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_solver.py [--repeat 7] [--skip-sweep]
+
+1. one nominal hotspot (N1=7, N2=1, N3=25, 300 km/h, nh=1: every E_i within 0.5 %): the
+   structured method vs ``method="dense"`` side by side in this run (CPU time of one core,
+   best of --repeat, uniform-track cache cleared before every solve), and their agreement;
+2. ``trackdeg sweep`` over 10-300 km/h in 5 km/h steps (59 speeds), wall time of the whole
+   command including start-up, --jobs 1 and 2;
+3. a ``measured``-mode period of 60 supports, every one different;
+plus the automatically chosen settings (N1/N3 and nh) of the nominal case at 100/300 km/h.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from trackdeg.model import SolverSettings, calibrate_section_lengths, clear_caches, solve  # noqa: E402
+from trackdeg.params import NOMINAL_SUPPORT, RAIL_PROFILES, Track, Wheel, hotspot_track  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+RAIL = RAIL_PROFILES["54E1"]
+WHEEL = Wheel()
+
+
+def best_cpu(fn, repeat: int) -> float:  # noqa: ANN001
+    """Best CPU time [s] of ``fn()`` over ``repeat`` runs (caches cleared before each)."""
+    times = []
+    for _ in range(repeat):
+        clear_caches()
+        t0 = time.process_time()
+        fn()
+        times.append(time.process_time() - t0)
+    return min(times)
+
+
+def target1(repeat: int) -> dict:
+    track = hotspot_track(RAIL, NOMINAL_SUPPORT, [0.25], 7, 25)
+    v = 300 / 3.6
+    fast = SolverSettings(harmonics=1)
+    dense = SolverSettings(harmonics=1, method="dense")
+    solve(track, WHEEL, v, fast)  # warm imports
+    t_fast = best_cpu(lambda: solve(track, WHEEL, v, fast), repeat)
+    t_fast_nohist = best_cpu(lambda: solve(track, WHEEL, v, SolverSettings(harmonics=1, histories=False)), repeat)
+    t_dense = best_cpu(lambda: solve(track, WHEEL, v, dense), max(1, repeat // 3))
+    a = solve(track, WHEEL, v, fast)
+    b = solve(track, WHEEL, v, dense)
+    agree = float(np.max(np.abs(a.energy - b.energy) / b.energy))
+    return {
+        "structured_ms": 1e3 * t_fast,
+        "structured_without_histories_ms": 1e3 * t_fast_nohist,
+        "dense_ms": 1e3 * t_dense,
+        "speedup": t_dense / t_fast,
+        "max_rel_difference": agree,
+        "frequency_nodes": a.settings["frequency_nodes_energy"],
+    }
+
+
+def target2() -> dict:
+    case = ROOT / "data" / "cases" / "nominal_r025_300_nh1.json"
+    exe = str(Path(sys.executable).with_name("trackdeg"))
+    out = {}
+    for jobs in (1, 2):
+        t0 = time.perf_counter()
+        res = subprocess.run([exe, "sweep", str(case), "--speeds", "10:300:5", "--jobs", str(jobs), "--json"],
+                             capture_output=True, text=True, check=True)
+        out[f"jobs{jobs}_wall_s"] = time.perf_counter() - t0
+        out["speeds"] = len(json.loads(res.stdout)["speed_kmh"])
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", "import trackdeg.cli"], check=True)
+    out["startup_s"] = time.perf_counter() - t0
+    return out
+
+
+def target3(repeat: int) -> dict:
+    rng = np.random.default_rng(7)
+    supports = tuple(NOMINAL_SUPPORT.with_ballast_ratio(float(r)) for r in rng.lognormal(0.0, 0.2, 60))
+    track = Track(RAIL, 0.6, supports, NOMINAL_SUPPORT, tuple(range(60)))
+    out = {}
+    for kmh in (100, 300):
+        s = SolverSettings(harmonics=1)
+        solve(track, WHEEL, kmh / 3.6, s)
+        out[f"{kmh}kmh_s"] = best_cpu(lambda kmh=kmh, s=s: solve(track, WHEEL, kmh / 3.6, s), max(1, repeat // 2))
+    return out
+
+
+def auto_settings() -> dict:
+    out = {}
+    for kmh in (100, 300):
+        n1, n3 = calibrate_section_lengths(RAIL, NOMINAL_SUPPORT, [0.25], WHEEL, kmh / 3.6, sleeper_spacing=0.6)
+        t0 = time.perf_counter()
+        r = solve(hotspot_track(RAIL, NOMINAL_SUPPORT, [0.25], n1, n3), WHEEL, kmh / 3.6, SolverSettings())
+        out[f"{kmh}kmh"] = {
+            "n1": n1, "n3": n3, "sleeper_harmonics": r.settings["sleeper_harmonics"],
+            "harmonics_nt": r.settings["harmonics_nt"], "error_estimate": r.error_estimate,
+            "wall_s_auto_harmonics": time.perf_counter() - t0,
+        }
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--skip-sweep", action="store_true")
+    args = ap.parse_args()
+    print(f"machine: {platform.machine()} {os.cpu_count()} cores, python {platform.python_version()}, "
+          f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")
+    t1 = target1(args.repeat)
+    print(f"[1] nominal hotspot 300 km/h nh=1: structured {t1['structured_ms']:.1f} ms CPU "
+          f"({t1['structured_without_histories_ms']:.1f} ms without histories), dense {t1['dense_ms']:.0f} ms, "
+          f"speed-up {t1['speedup']:.0f}x, max rel difference {t1['max_rel_difference']:.1e}, "
+          f"{t1['frequency_nodes']} frequency nodes   (target <= 20 ms, >= 50x)")
+    if not args.skip_sweep:
+        with tempfile.TemporaryDirectory():
+            t2 = target2()
+        print(f"[2] sweep 10:300:5 ({t2['speeds']} speeds) wall incl. start-up: --jobs 1 {t2['jobs1_wall_s']:.2f} s, "
+              f"--jobs 2 {t2['jobs2_wall_s']:.2f} s; bare start-up {t2['startup_s']:.2f} s   (target <= 2 s)")
+    t3 = target3(args.repeat)
+    print(f"[3] measured period, 60 different supports, nh=1: {t3['100kmh_s'] * 1e3:.0f} ms at 100 km/h, "
+          f"{t3['300kmh_s'] * 1e3:.0f} ms at 300 km/h CPU   (target <= 200 ms)")
+    for k, v in auto_settings().items():
+        print(f"[auto] nominal r=0.25 at {k}: N1={v['n1']} N3={v['n3']} nh={v['sleeper_harmonics']} "
+              f"(Nt={v['harmonics_nt']}), error estimate {v['error_estimate']:.2%}, "
+              f"{v['wall_s_auto_harmonics']:.2f} s with automatic harmonics")
+
+
+if __name__ == "__main__":
+    main()
