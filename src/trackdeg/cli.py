@@ -38,3 +38,4 @@ def fail(message: str, code: int = EXIT_BAD_INPUT) -> typer.Exit:
 from trackdeg import cli_solver  # noqa: E402,F401
 from trackdeg import cli_ingest  # noqa: E402,F401
 from trackdeg import cli_store  # noqa: E402,F401
+from trackdeg import cli_study  # noqa: E402,F401
