@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy import integrate
 
 from trackdeg.errors import ConvergenceWarning, ParameterError
@@ -312,3 +314,48 @@ def test_support_dynamic_stiffness_static_limit() -> None:
                                    n.ballast_damping, np.array(0.0))
     assert g0.real == pytest.approx(n.static_stiffness)
     assert g0.imag == 0.0
+
+
+# ------------------------------------------------------------------ histories and properties
+
+
+@pytest.mark.parametrize("speed_kmh", [100.0, 300.0])
+def test_histories_carry_the_energy(speed_kmh: float) -> None:
+    """Parseval the other way round: c_b int v_s(t)^2 dt from the sleeper displacement history
+    equals E_i (history from the same spectrum, so this checks the inverse transform and the
+    time window; 2 % allows the finite-difference velocity; measured <= 1.2 %)."""
+    track = nominal_hotspot([0.25])
+    r = solve(track, WHEEL, speed_kmh * KMH, SolverSettings(harmonics=1, history_points=2048))
+    vs = np.gradient(r.sleeper_displacement, r.history_time, axis=1)
+    cb = track.support_array("ballast_damping")
+    e_hist = cb * np.trapezoid(vs**2, r.history_time, axis=1)
+    np.testing.assert_allclose(e_hist, r.energy, rtol=0.02)
+    # the rail over the hanging sleeper and the next one deflects ~50 % more than elsewhere
+    # (at 300 km/h the wheel's rebound makes the next one the largest)
+    peak = r.rail_displacement.max(axis=1)
+    assert int(np.argmax(peak)) in (7, 8)
+    assert peak[7] > 1.4 * np.median(peak)
+
+
+@settings(max_examples=12, deadline=None)
+@given(
+    pad=st.floats(30e6, 1000e6),
+    ballast=st.floats(30e6, 200e6),
+    mass=st.floats(50.0, 202.0),
+    spacing=st.floats(0.5, 0.7),
+    speed_kmh=st.floats(10.0, 300.0),
+    ratio=st.floats(0.1, 1.5),
+)
+def test_energy_invariants_over_table1_ranges(
+    pad: float, ballast: float, mass: float, spacing: float, speed_kmh: float, ratio: float
+) -> None:
+    """Over the Table 1 ranges: every E_i finite and > 0; r = 1 is uniform; the end supports
+    of a generous period are back near the uniform value."""
+    nominal = Support(pad, 30e3, mass, ballast, ballast * 55e3 / 50e6)
+    track = hotspot_track(RAIL, nominal, [ratio], 6, 30, spacing)
+    r = solve(track, WHEEL, speed_kmh * KMH, NH1)
+    assert np.all(np.isfinite(r.energy))
+    assert np.all(r.energy > 0)
+    assert abs(r.energy[0] / r.uniform_energy - 1) < 0.02
+    u = solve(hotspot_track(RAIL, nominal, [1.0], 2, 3, spacing), WHEEL, speed_kmh * KMH, NH1)
+    assert np.ptp(u.energy) / u.energy.mean() < 1e-9
