@@ -532,3 +532,28 @@ def test_downgrade_one_revision_keeps_data(store_url: str, small: SyntheticRun) 
         hotspots(store_url)  # readers want the newest schema
     assert upgrade(store_url) == head_revision()
     pd.testing.assert_frame_equal(hotspots(store_url), before)
+
+
+def test_concurrent_writer_processes(store_url: str) -> None:
+    """Two processes (not threads) write different runs at the same moment; both succeed."""
+    import multiprocessing
+
+    from trackdeg.store.synthetic import write_synthetic_run_in_step
+
+    upgrade(store_url)
+    ctx = multiprocessing.get_context("spawn")
+    barrier = ctx.Barrier(2)
+    results = ctx.Queue()
+    size = {"lines": 4, "hotspots_per_track": 25, "sleepers_per_track": 300}
+    procs = [
+        ctx.Process(target=write_synthetic_run_in_step, args=(store_url, seed, barrier, results), kwargs=size)
+        for seed in (31, 32)
+    ]
+    for p in procs:
+        p.start()
+    outcomes = [results.get(timeout=120) for _ in procs]
+    for p in procs:
+        p.join(timeout=60)
+    assert all(len(o) == 3 and o[2] is True for o in outcomes), outcomes
+    assert len({o[1] for o in outcomes}) == 2
+    assert _counts(store_url)["evaluations"] == 2 * 4 * 2 * 25 * 3

@@ -16,6 +16,7 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
+from typing import Any
 
 import numpy as np
 
@@ -193,3 +194,19 @@ def _evaluation(
         energy_J=energy,
         dd_J=dd,
     )
+
+
+def write_synthetic_run_in_step(url: str, seed: int, barrier: Any, results: Any, **kwargs: Any) -> None:
+    """Process target for concurrency tests: wait at ``barrier`` (a multiprocessing Barrier)
+    with the other writers, write :func:`synthetic_run` ``(seed, **kwargs)``, and put
+    ``(seed, run_id, created)`` or ``(seed, "error", message)`` on ``results`` (a Queue)."""
+    data = synthetic_run(seed, **kwargs)
+    from trackdeg.store.write import write_run
+
+    barrier.wait(timeout=60)
+    try:
+        outcome = write_run(url, data.run, data.tracks, data.hotspots, data.evaluations)
+    except Exception as err:  # reported to the parent process
+        results.put((seed, "error", repr(err)))
+    else:
+        results.put((seed, outcome.run_id, outcome.created))
