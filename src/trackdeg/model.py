@@ -914,7 +914,7 @@ def calibrate_section_lengths(
     Raises :class:`ConvergenceWarning` and returns the last lengths if ``max_iterations``
     does not suffice.
     """
-    settings = settings or SolverSettings(harmonics=1, tolerance=tolerance)
+    settings = settings or SolverSettings(harmonics=1, tolerance=tolerance, histories=False)
     n1, n3 = _initial_lengths(speed)
     base = Track(rail, sleeper_spacing, (nominal,), nominal)
     e_uni = float(solve(base, wheel, speed, settings, _with_uniform=False).energy[0])
