@@ -755,6 +755,17 @@ def _uniform_energy_cached(
     return float(solve(base, wheel, speed, settings, _with_uniform=False).energy[0])
 
 
+def _uniform_settings(settings: SolverSettings, nh: int) -> SolverSettings:
+    """The settings of the uniform-track reference solve that goes with ``settings`` at nh."""
+    return SolverSettings(
+        tolerance=settings.tolerance,
+        harmonics=nh,
+        quadrature_tolerance=settings.quadrature_tolerance,
+        method=settings.method,
+        histories=False,
+    )
+
+
 def clear_caches() -> None:
     """Forget cached uniform-track energies (benchmarks measure cold solves)."""
     _uniform_energy_cached.cache_clear()
@@ -823,14 +834,8 @@ def solve(
     else:
         th, rail_h, sleeper_h = np.zeros(0), np.zeros((track.n_supports, 0)), np.zeros((track.n_supports, 0))
     if _with_uniform:
-        uni_settings = SolverSettings(
-            tolerance=settings.tolerance,
-            harmonics=int((p.nt - (track.n_supports - 1) // 2) // track.n_supports),
-            quadrature_tolerance=settings.quadrature_tolerance,
-            method=settings.method,
-            histories=False,
-        )
-        e_uni = uniform_energy(track, wheel, speed, uni_settings)
+        nh = int((p.nt - (track.n_supports - 1) // 2) // track.n_supports)
+        e_uni = uniform_energy(track, wheel, speed, _uniform_settings(settings, nh))
     else:
         e_uni = float(np.mean(energy))
     nh_used = (p.nt - (track.n_supports - 1) // 2) // track.n_supports
@@ -917,7 +922,7 @@ def calibrate_section_lengths(
     settings = settings or SolverSettings(harmonics=1, tolerance=tolerance, histories=False)
     n1, n3 = _initial_lengths(speed)
     base = Track(rail, sleeper_spacing, (nominal,), nominal)
-    e_uni = float(solve(base, wheel, speed, settings, _with_uniform=False).energy[0])
+    e_uni = uniform_energy(base, wheel, speed, _uniform_settings(settings, settings.harmonics or 1))
     for _ in range(max_iterations):
         track = hotspot_track(rail, nominal, ratios, n1, n3, sleeper_spacing, damping_model)
         with warnings.catch_warnings():
