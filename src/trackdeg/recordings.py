@@ -387,7 +387,7 @@ class _Names:
 
     @classmethod
     def of(cls, tracks: Sequence[TrackRecord], evaluations: Sequence[EvaluationRecord]) -> _Names:
-        pairs = list(dict.fromkeys([(t.line_id, t.track) for t in tracks] + [(e.line_id, e.track) for e in evaluations]))
+        pairs = list(dict.fromkeys([(t.line_id, t.track) for t in [*tracks, *evaluations]]))
         line = _unique_names(p[0] for p in pairs)
         track: dict[tuple[str, str], str] = {}
         for line_id in dict.fromkeys(p[0] for p in pairs):

@@ -1,0 +1,455 @@
+"""Recordings: MCAP and Rerun files written from real solves read back value for value.
+
+The records are built from three solves of the model (two speeds of one hotspot, one speed of a
+second one on a track with a hostile line id), so array shapes and magnitudes are the pipeline's.
+MCAP values are compared exactly (JSON floats round-trip float64 through ``repr``); Rerun scalars
+exactly (float64 components); Rerun durations to 1 ns (the ``time`` timeline is integer ns).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from datetime import UTC, datetime, timedelta, timezone
+from pathlib import Path
+
+import jsonschema
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from trackdeg import recordings as rec
+from trackdeg.cli import app
+from trackdeg.ingest import load_schema
+from trackdeg.model import SolverSettings, solve
+from trackdeg.params import NOMINAL_SUPPORT, RAIL_PROFILES, Wheel, hotspot_track
+from trackdeg.recordings import (
+    EvaluationRecord,
+    RecordingError,
+    RunSummary,
+    TrackRecord,
+    read_mcap,
+    read_mcap_log_times,
+    read_rrd,
+    safe_name,
+    write_mcap,
+    write_rrd,
+)
+
+runner = CliRunner()
+
+N1, N3 = 7, 25  # nominal supports before / after the degraded one (the solver's section layout)
+SPACING_M = 0.6
+HOSTILE = "../../etc"
+
+
+def _evaluation(hotspot_id: int, line_id: str, first_sleeper: int, speed_kmh: float, traffic: str) -> EvaluationRecord:
+    wheel = Wheel()
+    r = solve(
+        hotspot_track(RAIL_PROFILES["54E1"], NOMINAL_SUPPORT, [0.25], N1, N3),
+        wheel,
+        speed_kmh / 3.6,  # km/h -> m/s
+        SolverSettings(harmonics=1),
+    )
+    sleepers = np.arange(first_sleeper - N1, first_sleeper - N1 + len(r.energy))
+    return EvaluationRecord(
+        hotspot_id=hotspot_id,
+        line_id=line_id,
+        track="1",
+        direction="up",
+        traffic=traffic,
+        speed_kmh=speed_kmh,
+        unsprung_mass_kg=wheel.unsprung_mass,
+        wheel_load_kN=wheel.static_load / 1e3,  # N -> kN
+        first_sleeper=first_sleeper,
+        last_sleeper=first_sleeper,
+        sleepers=sleepers,
+        chainage_m=1000.0 + sleepers * SPACING_M,
+        energy_J=r.energy,
+        dd_J=r.dd,
+        rms_J=r.rms,
+        mdd_J=r.mdd,
+        mdd_index=r.mdd_index,
+        rms_dd_J=r.rms_dd,
+        converged=r.converged,
+        contact_time_s=r.contact_force_time,
+        contact_force_N=r.contact_force,
+        history_time_s=r.history_time,
+        rail_displacement_m=r.rail_displacement[N1],
+        sleeper_displacement_m=r.sleeper_displacement[N1],
+    )
+
+
+def _track(line_id: str, n: int, seed: int) -> TrackRecord:
+    rng = np.random.default_rng(seed)
+    stiffness = rng.uniform(20.0, 80.0, n)
+    baseline = np.full(n, 50.0)
+    return TrackRecord(line_id, "1", np.arange(1, n + 1), 1000.0 + np.arange(1, n + 1) * SPACING_M, stiffness,
+                       baseline, stiffness / baseline)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    tracks = [_track("L1", 300, 1), _track(HOSTILE, 200, 2), _track("A/B", 50, 3), _track("A B", 50, 4)]
+    evaluations = [
+        _evaluation(11, "L1", 120, 200.0, "passenger"),
+        _evaluation(11, "L1", 120, 300.0, "passenger"),
+        _evaluation(12, HOSTILE, 60, 160.0, "freight"),
+    ]
+    summary = RunSummary(
+        run_id=7,
+        run_key="k" * 64,
+        created_at=datetime(2026, 12, 14, 20, 0, 0, 123456, tzinfo=UTC),
+        n_tracks=len(tracks),
+        n_hotspots=2,
+        n_evaluations=len(evaluations),
+        top=[
+            {"rank": 1, "line_id": "L1", "track": "1", "first_sleeper": 120, "last_sleeper": 120,
+             "score_J_per_year": 2.5e7, "hotspot_id": 11},
+            {"rank": 2, "line_id": HOSTILE, "track": "1", "first_sleeper": 60, "last_sleeper": 60,
+             "score_J_per_year": np.float64(1.25e7)},
+        ],  # fmt: skip
+        timings={"ingest": 0.5, "solve": 2.0},
+    )
+    out = tmp_path_factory.mktemp("recordings")
+    mcap_path, rrd_path = rec.recording_paths(out, summary.run_id)
+    write_mcap(mcap_path, summary, tracks, evaluations)
+    write_rrd(rrd_path, summary, tracks, evaluations)
+    return {"summary": summary, "tracks": tracks, "evaluations": evaluations, "mcap": mcap_path, "rrd": rrd_path,
+            "out": out}  # fmt: skip
+
+
+# --------------------------------------------------------------------------------------
+# Names
+# --------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [("../../etc", "etc"), ("A/B", "A_B"), ("ü ñ", "ü_ñ"), ("", "unnamed"), ("..", "unnamed"), ("a\\b", "a_b"),
+     ("a\x00b\nc", "a_b_c"), (" Line 12 ", "Line_12"), ("CON", "CON_"), ("R-3.2", "R-3.2"), ("/", "unnamed")],
+)  # fmt: skip
+def test_safe_name_hostile(text: str, expected: str) -> None:
+    assert safe_name(text) == expected
+
+
+@pytest.mark.parametrize("text", ["../../etc", "A/B", "ü ñ", "", "x" * 500, "\t\x1b[31m", "~/.ssh/id", "C:\\Windows"])
+def test_safe_name_is_one_safe_part(text: str) -> None:
+    name = safe_name(text)
+    assert name
+    assert len(name) <= rec.SAFE_NAME_MAX_LENGTH
+    assert "/" not in name
+    assert "\\" not in name
+    assert ".." not in name
+    assert not name.startswith((".", "-"))
+    assert all(ch.isprintable() and not ch.isspace() for ch in name)
+    assert Path(name).name == name
+
+
+def test_long_names_stay_distinct() -> None:
+    assert safe_name("x" * 100 + "a") != safe_name("x" * 100 + "b")
+
+
+def test_recording_paths() -> None:
+    assert rec.recording_paths("/o", 3) == (Path("/o/run-3.mcap"), Path("/o/run-3.rrd"))
+
+
+# --------------------------------------------------------------------------------------
+# Records
+# --------------------------------------------------------------------------------------
+def test_records_reject_inconsistent_input(run: dict) -> None:
+    e = run["evaluations"][0]
+    with pytest.raises(RecordingError, match="dd_J"):
+        replace(e, dd_J=e.dd_J[:-1])
+    with pytest.raises(RecordingError, match="differ in length"):
+        replace(e, chainage_m=e.chainage_m[:-1])
+    with pytest.raises(RecordingError, match="mdd_index"):
+        replace(e, mdd_index=len(e.dd_J))
+    with pytest.raises(RecordingError, match="differ in length"):
+        TrackRecord("L", "1", [1, 2], [0.0, 0.6], [50.0], [50.0, 50.0], [1.0, 1.0])
+    with pytest.raises(RecordingError, match="timezone-aware"):
+        replace(run["summary"], created_at=datetime(2026, 1, 1))  # naive: no tzinfo
+
+
+def test_summary_converts_to_utc() -> None:
+    local = datetime(2026, 1, 1, 12, tzinfo=timezone(timedelta(hours=2)))
+    s = RunSummary(1, "k", local, 0, 0, 0)
+    assert s.created_at == datetime(2026, 1, 1, 10, tzinfo=UTC)
+    assert s.created_at.utcoffset() == timedelta(0)
+    assert s.t0_ns == 1_767_261_600 * 10**9
+
+
+# --------------------------------------------------------------------------------------
+# MCAP
+# --------------------------------------------------------------------------------------
+def test_mcap_schemas_load_offline_and_are_valid() -> None:
+    for name in rec.SCHEMA_NAMES.values():
+        schema = load_schema(name)
+        jsonschema.Draft202012Validator.check_schema(schema)
+        assert schema["$id"] == f"trackdeg/v1/{name}.schema.json"
+
+
+def test_mcap_channels_schemas_and_validation(run: dict) -> None:
+    schemas = rec.mcap_schemas(run["mcap"])
+    messages = read_mcap(run["mcap"])
+    assert set(schemas) == set(messages)
+    assert set(messages) == {
+        "/run/summary",
+        "/track/L1/1/stiffness",
+        "/track/etc/1/stiffness",
+        f"/track/A_B-{_sha6('A/B')}/1/stiffness",
+        f"/track/A_B-{_sha6('A B')}/1/stiffness",
+        "/hotspot/11/dissipation",
+        "/hotspot/11/response",
+        "/hotspot/12/dissipation",
+        "/hotspot/12/response",
+    }
+    for topic, (name, encoding, schema) in schemas.items():
+        assert encoding == "jsonschema"
+        kind = name.removeprefix("trackdeg.")
+        assert schema == load_schema(kind)  # the file carries exactly the repository's schema
+        validator = jsonschema.Draft202012Validator(schema)
+        for message in messages[topic]:
+            validator.validate(message)
+
+
+def _sha6(text: str) -> str:
+    import hashlib
+
+    return hashlib.sha1(text.encode()).hexdigest()[:6]
+
+
+def test_mcap_is_zstd_compressed(run: dict) -> None:
+    from mcap.reader import make_reader
+
+    with run["mcap"].open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    assert summary.chunk_indexes
+    assert {c.compression for c in summary.chunk_indexes} == {"zstd"}
+
+
+def test_mcap_summary_round_trip(run: dict) -> None:
+    s: RunSummary = run["summary"]
+    (message,) = read_mcap(run["mcap"])["/run/summary"]
+    assert message["run_id"] == s.run_id
+    assert message["run_key"] == s.run_key
+    assert datetime.fromisoformat(message["created_at"]) == s.created_at
+    assert (message["n_tracks"], message["n_hotspots"], message["n_evaluations"]) == (4, 2, 3)
+    assert message["top"] == [dict(row) for row in s.top]  # np.float64 score written as a plain number
+    assert message["timings"] == {"ingest": 0.5, "solve": 2.0}
+    assert message["log_time_rule"] == rec.LOG_TIME_RULE
+
+
+def test_mcap_stiffness_round_trip(run: dict) -> None:
+    messages = read_mcap(run["mcap"])
+    for track, topic in zip(run["tracks"][:2], ["/track/L1/1/stiffness", "/track/etc/1/stiffness"], strict=True):
+        got = messages[topic]
+        assert len(got) == len(track.sleeper)
+        assert {m["line_id"] for m in got} == {track.line_id}  # the original, unsanitised id
+        np.testing.assert_array_equal([m["sleeper"] for m in got], track.sleeper)
+        np.testing.assert_array_equal([m["chainage_m"] for m in got], track.chainage_m)
+        np.testing.assert_array_equal([m["stiffness_MN_per_m"] for m in got], track.stiffness_MN_per_m)
+        np.testing.assert_array_equal([m["baseline_MN_per_m"] for m in got], track.baseline_MN_per_m)
+        np.testing.assert_array_equal([m["r"] for m in got], track.r)
+
+
+def test_mcap_dissipation_and_response_round_trip(run: dict) -> None:
+    messages = read_mcap(run["mcap"])
+    evaluations = run["evaluations"]
+    got = messages["/hotspot/11/dissipation"] + messages["/hotspot/12/dissipation"]
+    responses = messages["/hotspot/11/response"] + messages["/hotspot/12/response"]
+    assert len(got) == len(responses) == len(evaluations)
+    for e, m, r in zip(evaluations, got, responses, strict=True):
+        for name in ("hotspot_id", "line_id", "track", "direction", "traffic", "speed_kmh", "unsprung_mass_kg",
+                     "wheel_load_kN", "first_sleeper", "last_sleeper", "rms_J", "mdd_J", "mdd_index", "rms_dd_J",
+                     "converged"):  # fmt: skip
+            assert m[name] == getattr(e, name), name
+        for name in ("sleepers", "chainage_m", "energy_J", "dd_J"):
+            np.testing.assert_array_equal(m[name], getattr(e, name), err_msg=name)
+        assert (r["hotspot_id"], r["traffic"], r["speed_kmh"]) == (e.hotspot_id, e.traffic, e.speed_kmh)
+        for name in ("contact_time_s", "contact_force_N", "history_time_s", "rail_displacement_m",
+                     "sleeper_displacement_m"):  # fmt: skip
+            np.testing.assert_array_equal(r[name], getattr(e, name), err_msg=name)
+    # the physics survived: the hotspot is where the solver put it
+    assert got[0]["mdd_J"] == pytest.approx(max(abs(d) for d in got[0]["dd_J"]))
+
+
+def test_mcap_log_time_rule(run: dict) -> None:
+    t0 = run["summary"].t0_ns
+    assert t0 == int(datetime(2026, 12, 14, 20, tzinfo=UTC).timestamp()) * 10**9 + 123_456_000
+    times = read_mcap_log_times(run["mcap"])
+    assert times["/run/summary"] == [t0]
+    track = run["tracks"][0]
+    # 1 ms of log time per metre of chainage
+    expected = [t0 + round(c * 1e6) for c in track.chainage_m]
+    assert times["/track/L1/1/stiffness"] == expected
+    assert np.diff(times["/track/L1/1/stiffness"]) == pytest.approx(SPACING_M * 1e6, abs=1)
+    e = run["evaluations"][0]
+    assert times["/hotspot/11/dissipation"] == [t0 + round(min(e.chainage_m) * 1e6)] * 2
+    assert times["/hotspot/11/response"] == times["/hotspot/11/dissipation"]
+
+
+def test_mcap_non_finite_values_written_as_null(tmp_path: Path, run: dict) -> None:
+    t = run["tracks"][0]
+    r = t.r.copy()
+    r[3] = np.nan
+    path = write_mcap(tmp_path / "nan.mcap", run["summary"], [replace(t, r=r)], [])
+    got = read_mcap(path)["/track/L1/1/stiffness"]
+    assert got[3]["r"] is None
+    assert got[4]["r"] == t.r[4]
+
+
+def test_readers_reject_missing_and_foreign_files(tmp_path: Path, run: dict) -> None:
+    with pytest.raises(RecordingError, match="no such file"):
+        read_mcap(tmp_path / "missing.mcap")
+    with pytest.raises(RecordingError, match="not an MCAP file"):
+        read_mcap(run["rrd"])
+    with pytest.raises(RecordingError, match="not a Rerun recording"):
+        read_rrd(run["mcap"])
+
+
+def test_no_partial_files_left(run: dict) -> None:
+    assert sorted(p.name for p in run["out"].iterdir()) == ["run-7.mcap", "run-7.rrd"]
+
+
+# --------------------------------------------------------------------------------------
+# Rerun
+# --------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def rrd(run: dict) -> rec.RrdContents:
+    return read_rrd(run["rrd"])
+
+
+def test_rrd_entities_and_timelines(rrd: rec.RrdContents) -> None:
+    assert rrd.application_id == rec.RERUN_APP_ID
+    assert {"chainage", "sleeper", "speed_kmh", "time"} <= rrd.timelines
+    assert "log_time" not in rrd.timelines  # no wall clock: the file depends on its inputs only
+    paths = rrd.entity_paths
+    for track in ("L1/1", "etc/1", f"A_B-{_sha6('A/B')}/1", f"A_B-{_sha6('A B')}/1"):
+        assert {f"tracks/{track}/stiffness", f"tracks/{track}/baseline", f"tracks/{track}/r"} <= paths
+    for hid, label in ((11, "up_passenger_200kmh"), (11, "up_passenger_300kmh"), (12, "up_freight_160kmh")):
+        group = label.rsplit("_", 1)[0]
+        assert {
+            f"hotspots/{hid}/info",
+            f"hotspots/{hid}/energy/{label}",
+            f"hotspots/{hid}/dd/{label}",
+            f"hotspots/{hid}/contact_force/{label}",
+            f"hotspots/{hid}/displacement/rail/{label}",
+            f"hotspots/{hid}/displacement/sleeper/{label}",
+            f"hotspots/{hid}/energy_by_speed/{group}",
+            f"hotspots/{hid}/indicators/mdd/{group}",
+        } <= paths
+    assert "run/summary" in rrd.static
+    assert "trackdeg run 7" in rrd.static["run/summary"]["TextDocument:text"]
+    assert all(".." not in p for p in paths)
+
+
+def test_rrd_stiffness_values(run: dict, rrd: rec.RrdContents) -> None:
+    track = run["tracks"][1]  # the hostile line id
+    entity = "tracks/etc/1/stiffness"
+    np.testing.assert_array_equal(rrd.scalars(entity), track.stiffness_MN_per_m)
+    np.testing.assert_array_equal(rrd.scalars("tracks/etc/1/r"), track.r)
+    np.testing.assert_array_equal(rrd.index(entity, "sleeper"), track.sleeper)
+    # the chainage timeline is integer millimetres
+    np.testing.assert_array_equal(rrd.index(entity, "chainage"), np.round(track.chainage_m * 1000).astype(int))
+    assert rrd.static[entity]["SeriesLines:names"] == "stiffness [MN/m]"
+
+
+def test_rrd_dissipation_values(run: dict, rrd: rec.RrdContents) -> None:
+    e200, e300, e_hostile = run["evaluations"]
+    for e, entity in (
+        (e200, "hotspots/11/energy/up_passenger_200kmh"),
+        (e_hostile, "hotspots/12/energy/up_freight_160kmh"),
+    ):
+        np.testing.assert_array_equal(rrd.scalars(entity), e.energy_J)
+        np.testing.assert_array_equal(rrd.index(entity, "sleeper"), e.sleepers)
+        np.testing.assert_array_equal(rrd.index(entity, "chainage"), np.round(e.chainage_m * 1000).astype(int))
+    dd = "hotspots/11/dd/up_passenger_300kmh"
+    np.testing.assert_array_equal(rrd.scalars(dd), e300.dd_J)
+    np.testing.assert_array_equal(rrd.index(dd, "sleeper"), e300.sleepers[:-1])
+    bars = rrd.temporal["hotspots/11/energy_by_speed/up_passenger"]
+    assert bars["speed_kmh"] == [200, 300]
+    np.testing.assert_array_equal(bars["BarChart:values"][0], e200.energy_J)
+    np.testing.assert_array_equal(bars["BarChart:values"][1], e300.energy_J)
+    mdd = "hotspots/11/indicators/mdd/up_passenger"
+    np.testing.assert_array_equal(rrd.index(mdd, "speed_kmh"), [200, 300])
+    np.testing.assert_array_equal(rrd.scalars(mdd), [e200.mdd_J, e300.mdd_J])
+    np.testing.assert_array_equal(rrd.scalars("hotspots/11/indicators/rms/up_passenger"), [e200.rms_J, e300.rms_J])
+
+
+def test_rrd_time_histories(run: dict, rrd: rec.RrdContents) -> None:
+    e = run["evaluations"][1]
+    force = "hotspots/11/contact_force/up_passenger_300kmh"
+    np.testing.assert_array_equal(rrd.scalars(force), e.contact_force_N)
+    # the `time` timeline is a duration in integer ns
+    np.testing.assert_allclose(rrd.index(force, "time"), e.contact_time_s, rtol=0, atol=1e-9)
+    rail = "hotspots/11/displacement/rail/up_passenger_300kmh"
+    np.testing.assert_array_equal(rrd.scalars(rail), e.rail_displacement_m)
+    np.testing.assert_allclose(rrd.index(rail, "time"), e.history_time_s, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(
+        rrd.scalars("hotspots/11/displacement/sleeper/up_passenger_300kmh"), e.sleeper_displacement_m
+    )
+
+
+def test_rrd_default_blueprint(rrd: rec.RrdContents) -> None:
+    assert rrd.time_panel_timeline == "chainage"
+    views = {(v["class"], v["origin"]) for v in rrd.views}
+    assert ("TextDocument", "run/summary") in views
+    assert ("TimeSeries", "tracks/L1/1") in views
+    for hid in (11, 12):
+        assert {
+            ("TimeSeries", f"hotspots/{hid}/energy"),
+            ("TimeSeries", f"hotspots/{hid}/dd"),
+            ("BarChart", f"hotspots/{hid}/energy_by_speed"),
+            ("TimeSeries", f"hotspots/{hid}/contact_force"),
+            ("TimeSeries", f"hotspots/{hid}/displacement"),
+        } <= views
+
+
+def test_rrd_recording_id_follows_run_key(tmp_path: Path, run: dict) -> None:
+    again = write_rrd(tmp_path / "again.rrd", run["summary"], run["tracks"][:1], [])
+    assert read_rrd(again).recording_id == read_rrd(run["rrd"]).recording_id
+
+
+def test_hotspot_order_follows_ranking(run: dict) -> None:
+    assert rec._hotspot_order(run["summary"], run["evaluations"]) == [11, 12]
+    unranked = replace(run["summary"], top=[])
+    assert rec._hotspot_order(unranked, run["evaluations"])[0] in (11, 12)
+
+
+# --------------------------------------------------------------------------------------
+# trackdeg replay
+# --------------------------------------------------------------------------------------
+def test_replay_headless_prints_how_to_open(monkeypatch: pytest.MonkeyPatch, run: dict) -> None:
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    launched: list[list[str]] = []
+    monkeypatch.setattr("trackdeg.cli_replay._launch_viewer", lambda cmd: launched.append(cmd) or 0)
+    result = runner.invoke(app, ["replay", str(run["rrd"])])
+    assert result.exit_code == 0, result.output
+    assert f"rerun {run['rrd']}" in result.output
+    assert "rerun rrd stats" in result.output
+    assert launched == []
+
+
+def test_replay_with_display_starts_viewer(monkeypatch: pytest.MonkeyPatch, run: dict) -> None:
+    monkeypatch.setenv("DISPLAY", ":0")
+    launched: list[list[str]] = []
+    monkeypatch.setattr("trackdeg.cli_replay._launch_viewer", lambda cmd: launched.append(cmd) or 0)
+    result = runner.invoke(app, ["replay", str(run["rrd"])])
+    assert result.exit_code == 0, result.output
+    (command,) = launched
+    assert command[-1] == str(run["rrd"])
+    assert "rerun" in " ".join(command)
+    result = runner.invoke(app, ["replay", "--print", str(run["rrd"])])
+    assert result.exit_code == 0
+    assert len(launched) == 1
+
+
+def test_replay_bad_files_exit_2(tmp_path: Path, run: dict) -> None:
+    result = runner.invoke(app, ["replay", str(tmp_path / "missing.rrd")])
+    assert result.exit_code == 2
+    assert "no such file" in result.output
+    junk = tmp_path / "junk.rrd"
+    junk.write_bytes(b"not a recording")
+    result = runner.invoke(app, ["replay", str(junk)])
+    assert result.exit_code == 2
+    assert "not a Rerun recording" in result.output
