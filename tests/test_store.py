@@ -541,7 +541,9 @@ def test_concurrent_writer_processes(store_url: str) -> None:
     from trackdeg.store.synthetic import write_synthetic_run_in_step
 
     upgrade(store_url)
-    ctx = multiprocessing.get_context("spawn")
+    # fork: the children start at once, with trackdeg already imported (Linux; no
+    # connections are open in the parent: every store call opens and closes its own)
+    ctx = multiprocessing.get_context("fork")
     barrier = ctx.Barrier(2)
     results = ctx.Queue()
     size = {"lines": 4, "hotspots_per_track": 25, "sleepers_per_track": 300}
