@@ -457,8 +457,12 @@ def _jsonable(value: Any) -> Any:
     return str(value)
 
 
+# one encoder for every message (json.dumps with options builds a new one per call)
+_ENCODER = json.JSONEncoder(allow_nan=False, ensure_ascii=False, separators=(",", ":"))
+
+
 def _dumps(message: dict[str, Any]) -> bytes:
-    return json.dumps(message, allow_nan=False, ensure_ascii=False, separators=(",", ":")).encode("utf-8")
+    return _ENCODER.encode(message).encode("utf-8")
 
 
 def summary_message(summary: RunSummary) -> dict[str, Any]:
