@@ -6,6 +6,7 @@ Inputs come from :mod:`trackdeg.store.synthetic` (plausible shapes and magnitude
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import threading
 import uuid
@@ -258,9 +259,7 @@ def test_run_invisible_until_commit(store_url: str, small: SyntheticRun, monkeyp
 
 
 def test_bad_input_is_rejected_before_writing(store_url: str, small: SyntheticRun) -> None:
-    orphan = small.evaluations[:-1] + [
-        type(small.evaluations[-1])(**{**small.evaluations[-1].__dict__, "hotspot": "nowhere"})
-    ]
+    orphan = [*small.evaluations[:-1], dataclasses.replace(small.evaluations[-1], hotspot="nowhere")]
     with pytest.raises(StoreInputError, match="unknown hotspot 'nowhere'"):
         write_run(store_url, small.run, small.tracks, small.hotspots, orphan)
     with pytest.raises(StoreInputError, match="without any evaluation"):
