@@ -697,7 +697,7 @@ def _hotspot_order(summary: RunSummary, evaluations: Sequence[EvaluationRecord])
         hid = row.get("hotspot_id")
         if hid is None:
             key = (str(row.get("line_id")), str(row.get("track")), row.get("first_sleeper"), row.get("last_sleeper"))
-            hid = by_key.get(key)  # type: ignore[arg-type]
+            hid = by_key.get(key)
         if hid is not None and int(hid) in worst and int(hid) not in ordered:
             ordered.append(int(hid))
     ordered += sorted((h for h in worst if h not in ordered), key=lambda h: -worst[h])
@@ -928,12 +928,17 @@ class RrdContents:
 
 def _column_values(column: Any) -> list[Any]:
     import pyarrow as pa
+    import pyarrow.compute as pc
 
     if pa.types.is_duration(column.type):
         unit = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}[column.type.unit]
         return [None if v is None else v * unit for v in column.cast(pa.int64()).to_pylist()]
     if pa.types.is_timestamp(column.type):
         return column.cast(pa.int64()).to_pylist()
+    if pa.types.is_list(column.type) and pa.types.is_floating(column.type.value_type):
+        lengths = pc.list_value_length(column)
+        if len(column) and pc.all(pc.equal(lengths, 1)).as_py() and column.null_count == 0:
+            return column.flatten().to_pylist()  # one scalar per row (Scalars)
     values = column.to_pylist()
     out: list[Any] = []
     for v in values:
@@ -960,7 +965,7 @@ def read_rrd(path: str | os.PathLike[str]) -> RrdContents:
     if not recordings:
         raise RecordingError(f"{p}: no recording in the file")
 
-    rows: dict[str, list[tuple[bytes, dict[str, Any]]]] = {}
+    parts: dict[str, list[tuple[list[bytes], dict[str, list[Any]]]]] = {}
     static: dict[str, dict[str, Any]] = {}
     timelines: set[str] = set()
     for chunk in reader.stream(store=recordings[0]):
@@ -975,13 +980,16 @@ def read_rrd(path: str | os.PathLike[str]) -> RrdContents:
                 static.setdefault(entity, {})[name] = values[-1]
             continue
         timelines.update(chunk.timeline_names)
-        for i, row_id in enumerate(row_ids):
-            rows.setdefault(entity, []).append((row_id, {name: values[i] for name, values in columns.items()}))
+        parts.setdefault(entity, []).append((row_ids, columns))
     temporal: dict[str, dict[str, list[Any]]] = {}
-    for entity, entity_rows in rows.items():
-        entity_rows.sort(key=lambda r: r[0])  # row ids increase in logging order
-        names = list(dict.fromkeys(k for _, row in entity_rows for k in row))
-        temporal[entity] = {name: [row.get(name) for _, row in entity_rows] for name in names}
+    for entity, chunks in parts.items():
+        row_ids = [r for ids, _ in chunks for r in ids]
+        order = np.argsort(np.array(row_ids, dtype="S16"), kind="stable")  # row ids increase in logging order
+        names = list(dict.fromkeys(name for _, columns in chunks for name in columns))
+        merged = {
+            name: [v for ids, columns in chunks for v in columns.get(name, [None] * len(ids))] for name in names
+        }
+        temporal[entity] = {name: [values[i] for i in order] for name, values in merged.items()}
 
     views: list[dict[str, str]] = []
     panel: str | None = None
