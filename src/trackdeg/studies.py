@@ -736,17 +736,20 @@ def _key_subgrade(t: Tables) -> dict[str, Any]:
     m = t["measures"]
     kbs = sorted(m["kb_MN"].unique())
     out: dict[str, Any] = {}
-    mono_mdd, mono_rms, exceptions = [], [], []
-    for (ratio, v), g in m.groupby(["r", "speed_kmh"]):
-        g = g.sort_values("kb_MN")
-        ok_mdd = bool(np.all(np.diff(g["mdd_J"].to_numpy()) < 0))
-        mono_mdd.append(ok_mdd)
-        mono_rms.append(bool(np.all(np.diff(g["rms_J"].to_numpy()) < 0)))
-        if not ok_mdd:
-            exceptions.append({"r": float(ratio), "speed_kmh": float(v)})
-    out["share_mdd_decreasing_with_kb"] = float(np.mean(mono_mdd))
-    out["share_rms_decreasing_with_kb"] = float(np.mean(mono_rms))
-    out["mdd_not_decreasing_at"] = exceptions[:40]
+    per_r: dict[str, Any] = {}
+    for ratio, g in m.groupby("r"):
+        entry: dict[str, Any] = {}
+        for col in ("mdd_J", "rms_J"):
+            p = g.pivot_table(index="speed_kmh", columns="kb_MN", values=col)
+            soft_gt_stiff = p[kbs[0]] > p[kbs[-1]]
+            entry[col[:-2]] = {
+                "share_of_speeds_softest_above_stiffest": float(soft_gt_stiff.mean()),
+                "share_of_speeds_softest_is_highest": float((p.idxmax(axis=1) == kbs[0]).mean()),
+                "share_of_speeds_decreasing_with_kb": float((p.diff(axis=1).iloc[:, 1:] < 0).all(axis=1).mean()),
+                "speeds_softest_below_stiffest_kmh": [float(v) for v in p.index[~soft_gt_stiff]],
+            }
+        per_r[f"r={ratio:g}"] = entry
+    out["by_ratio"] = per_r
     speeds = sorted(m["speed_kmh"].unique())
     soft_stiff = {}
     for v in (80.0, 140.0, 300.0):

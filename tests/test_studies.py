@@ -1,0 +1,294 @@
+"""The studies of §3 in [1] at coarse resolution: each trend the paper states, checked as a
+real assertion (and, where trackdeg disagrees with the paper, the disagreement asserted and
+explained in docs/REPRODUCTION.md).
+
+[1] Sadri, Lu & Steenbergen (2019), J. Sound Vib. 455, 203-220.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from trackdeg import studies
+from trackdeg.cli import app
+
+JOBS = 2
+
+
+def _tables(name: str) -> studies.Tables:
+    return studies.STUDIES[name].compute("coarse", jobs=JOBS, show_progress=False)
+
+
+@pytest.fixture(scope="module")
+def ratio() -> tuple[studies.Tables, dict]:
+    t = _tables("stiffness-ratio")
+    return t, studies.key_numbers("stiffness-ratio", t)
+
+
+@pytest.fixture(scope="module")
+def damping() -> tuple[studies.Tables, dict]:
+    t = _tables("damping-benchmark")
+    return t, studies.key_numbers("damping-benchmark", t)
+
+
+@pytest.fixture(scope="module")
+def count() -> tuple[studies.Tables, dict]:
+    t = _tables("degraded-count")
+    return t, studies.key_numbers("degraded-count", t)
+
+
+@pytest.fixture(scope="module")
+def subgrade() -> tuple[studies.Tables, dict]:
+    t = _tables("subgrade")
+    return t, studies.key_numbers("subgrade", t)
+
+
+@pytest.fixture(scope="module")
+def parameters() -> tuple[studies.Tables, dict]:
+    t = _tables("parameters")
+    return t, studies.key_numbers("parameters", t)
+
+
+# ---------------------------------------------------------------- Fig. 3: convergence
+
+
+def test_convergence_settings_of_the_studies_are_converged() -> None:
+    t = _tables("convergence")
+    k = studies.key_numbers("convergence", t)
+    # §3.2 end criterion: E at both ends of the N1 = 7 / N3 = 35 period within 0.5 % of uniform.
+    assert k["study_end_deviation"] < studies.END_TOLERANCE
+    # The calibrated lengths fit inside the fixed ones the studies use.
+    assert k["calibrated_n1"] <= studies.N1
+    assert k["calibrated_n3"] <= studies.N3
+    # nh = 1 vs the largest nh: every E_i within 0.5 % of the uniform value.
+    assert k["nh1_max_change_vs_max_nh"] < 0.005
+    # Too short a period fails the end criterion (the reason for N1/N3 calibration at all).
+    shortest = t["variants"].sort_values("n3").iloc[0]
+    assert shortest["end_deviation"] > 0.05
+    # The uniform track is the reference: far from the defect E_i equals it.
+    e = t["energy"]
+    far = e[(e["variant"] == f"N1={studies.N1}, N3={studies.N3}, nh=1") & (e["offset"] > 25)]
+    np.testing.assert_allclose(far["energy_J"], far["uniform_energy_J"], rtol=0.005)
+
+
+# ---------------------------------------------------------------- Fig. 5: stiffness ratio
+
+
+@pytest.mark.parametrize("speed", [140.0, 300.0])
+def test_mdd_grows_as_the_support_weakens(ratio: tuple[studies.Tables, dict], speed: float) -> None:
+    m = ratio[0]["measures"]
+    mdd = [studies._at(m, speed, "mdd_J", r=r) for r in (0.25, 0.5, 0.75)]
+    assert mdd[0] > mdd[1] > mdd[2]
+    rms = [studies._at(m, speed, "rms_J", r=r) for r in (0.25, 0.5, 0.75)]
+    assert rms[0] > rms[1] > rms[2]
+
+
+def test_stiffness_ratio_effect_is_progressive_at_every_speed(ratio: tuple[studies.Tables, dict]) -> None:
+    k = ratio[1]
+    # Conclusion ii: ordered at every speed of the sweep, and progressive (the step from
+    # r = 0.5 to 0.25 exceeds the step from 0.75 to 0.5).
+    assert k["share_of_speeds_mdd_ordered"] == 1.0
+    assert k["share_of_speeds_progressive"] == 1.0
+    # "very significant": MDD(0.25) is several times MDD(0.75) everywhere quoted.
+    for v in ("80", "140", "300"):
+        assert k["at_speed"][v]["mdd_0.25_over_0.75"] > 4.0
+
+
+def test_degradation_grows_with_speed(ratio: tuple[studies.Tables, dict]) -> None:
+    m = ratio[0]["measures"]
+    # Conclusion i: apart from the resonance, roughly linear growth with speed.
+    for r in (0.25, 0.5, 0.75):
+        s = m[m["r"] == r].sort_values("speed_kmh")
+        assert s["mdd_J"].iloc[-1] > 5 * s["mdd_J"].iloc[len(s) // 4]
+    assert ratio[1]["linearity"]["uniform"]["r2"] > 0.97
+
+
+def test_dissipation_peak_is_the_wheel_track_resonance(ratio: tuple[studies.Tables, dict]) -> None:
+    res = ratio[1]["resonance"]
+    # The first peak of uniform E vs speed sits at v = l_s f1 with f1 the first resonance of
+    # the wheel/track system (~45 Hz, 97 km/h), within the 10 km/h step of the coarse grid...
+    assert res["uniform_energy_J_peak_kmh"] == pytest.approx(res["system_v1_kmh"], abs=10.0)
+    # ...and not at the track-only receptance peak (75 Hz, 162 km/h; MODEL_NOTES).
+    assert res["track_f1_Hz"] == pytest.approx(75.0, abs=2.0)
+    assert abs(res["uniform_energy_J_peak_kmh"] - res["track_v1_kmh"]) > 40.0
+
+
+# ---------------------------------------------------------------- Fig. 4: damping benchmark
+
+
+def test_more_damping_lowers_and_shifts_the_mdd_peak(damping: tuple[studies.Tables, dict]) -> None:
+    p = damping[1]["mdd_peak_by_damping"]
+    # Conclusion vi (Fig. 4f, k_b = 100 MN/m, constant c_b): the nominal damping shows a
+    # clear resonance peak; doubling c_b moves it up in speed and flattens it; x4 leaves no
+    # local maximum at all.
+    assert p["x1"]["relative_prominence"] > 0.2
+    assert p["x2"]["peak_kmh"] > p["x1"]["peak_kmh"]
+    assert p["x2"]["relative_prominence"] < 0.25 * p["x1"]["relative_prominence"]
+    assert p["x4"]["peak_kmh"] is None
+    # ...while the overall MDD level grows with damping.
+    assert p["x1"]["mean_mdd_J"] < p["x2"]["mean_mdd_J"] < p["x4"]["mean_mdd_J"]
+
+
+def test_damping_benchmark_peak_at_sleeper_passing_resonance(damping: tuple[studies.Tables, dict]) -> None:
+    rows = {r["kb_MN"]: r for r in damping[1]["resonance"]}
+    stiff = rows[200.0]
+    assert stiff["uniform_energy_J_peak_kmh"] == pytest.approx(stiff["system_v1_kmh"], abs=10.0)
+    m = damping[0]["measures"]
+    # Away from the resonance the uniform track (r = 1) dissipates less than the track with
+    # the degraded support (at the stiff track's resonance the defect detunes it slightly).
+    top = m[np.isclose(m["speed_kmh"], 300.0)]
+    assert (top["rms_J"] > top["uniform_energy_J"]).all()
+    # MDD and DD differ: the largest difference is not always next to the degraded support.
+    assert 0.0 < damping[1]["share_of_rows_mdd_at_degraded"] < 1.0
+
+
+# ---------------------------------------------------------------- Fig. 6: degraded count
+
+
+def test_more_degraded_supports_do_not_saturate_at_three_at_high_speed(count: tuple[studies.Tables, dict]) -> None:
+    k = count[1]
+    # The paper (conclusion iv): beyond 3 adjacent degraded supports MDD no longer changes,
+    # for any speed. trackdeg: at 300 km/h MDD with 4-6 supports differs from MDD(3) by far
+    # more than 10 % (see docs/REPRODUCTION.md).
+    s = count[0]["saturation"]
+    at300 = s[np.isclose(s["speed_kmh"], 300.0)].iloc[0]
+    assert at300["mdd_dev_beyond_3"] > 0.3
+    assert k["share_of_speeds_claim_holds"] < 1.0
+    # Two degraded supports at high speed double the largest differential dissipation.
+    assert k["mdd_n_over_1_at_300"]["2"] > 1.5
+
+
+# ---------------------------------------------------------------- Fig. 7: subgrade
+
+
+@pytest.mark.slow
+def test_soft_subgrade_degrades_more(subgrade: tuple[studies.Tables, dict]) -> None:
+    m = subgrade[0]["measures"]
+    for r in (0.25, 0.75):
+        for v in (80.0, 300.0):
+            rms = [studies._at(m, v, "rms_J", kb_MN=kb, r=r) for kb in (30.0, 50.0, 200.0)]
+            assert rms[0] > rms[1] > rms[2]
+            assert studies._at(m, v, "mdd_J", kb_MN=30.0, r=r) > studies._at(m, v, "mdd_J", kb_MN=200.0, r=r)
+    # Not everywhere: near its own wheel/track resonance (v = l_s f1 = 139 km/h) the stiff
+    # track's MDD exceeds the soft track's for the mild defect (r = 0.75).
+    assert studies._at(m, 140.0, "mdd_J", kb_MN=200.0, r=0.75) > studies._at(m, 140.0, "mdd_J", kb_MN=30.0, r=0.75)
+
+
+@pytest.mark.slow
+def test_higher_damping_ratio_flattens_peaks_and_raises_level(subgrade: tuple[studies.Tables, dict]) -> None:
+    p = subgrade[1]["damping_ratio_peaks"]
+    assert p["x1"]["uniform_peak"][0] == pytest.approx(100.0, abs=5.0)
+    assert p["x4"]["uniform_peak"][0] is None
+    assert p["x1"]["mean_rms_J"] < p["x2"]["mean_rms_J"] < p["x4"]["mean_rms_J"]
+
+
+# ---------------------------------------------------------------- Fig. 8: parameters
+
+
+@pytest.mark.slow
+def test_parameter_effects(parameters: tuple[studies.Tables, dict]) -> None:
+    m, k = parameters
+    m = m["measures"]
+    # Conclusion viii: 60E1 lowers MDD at 300 km/h by roughly a third (paper: ~30 %).
+    assert -0.45 < k["rail_60E1_mdd_change_at_300"] < -0.25
+    assert k["rail_60E1_rms_change_at_300"] < -0.15
+    # Conclusion vii: at 300 km/h the 1000 MN/m pad gives multiples of the 30 MN/m pad's MDD.
+    assert k["pad_1000_over_30_mdd"]["300"] > 3.0
+    assert k["pad_1000_over_30_rms"]["300"] > 1.5
+    # Conclusion ix: higher unsprung mass, higher MDD at high speed.
+    mdd = [studies._at(m, 300.0, "mdd_J", parameter="unsprung_mass", level=lv) for lv in ("lower", "nominal", "upper")]
+    assert mdd[0] < mdd[1] < mdd[2]
+    # Pad damping is irrelevant (< 1 %); sleeper mass matters little at low speed.
+    assert k["pad_damping"]["lower"]["max_abs_mdd_change"] < 0.01
+    assert abs(k["sleeper_mass"]["lower"]["mdd_over_nominal"]["80"] - 1) < 0.05
+    # Shorter sleeper spacing helps at 300 km/h.
+    assert k["sleeper_spacing"]["lower"]["mdd_over_nominal"]["300"] < 0.9
+    assert k["sleeper_spacing"]["upper"]["mdd_over_nominal"]["300"] > 1.1
+
+
+# ---------------------------------------------------------------- Figs. 9-10: design chart
+
+
+@pytest.mark.slow
+def test_design_chart_optimum(tmp_path: Path) -> None:
+    folder, t = studies.run_study("design-chart", tmp_path, res="coarse", jobs=JOBS, show_progress=False)
+    opt = t["optimum"]
+    lo, hi = min(studies.RESOLUTIONS["coarse"].design_pad_MN), max(studies.RESOLUTIONS["coarse"].design_pad_MN)
+    assert opt["kp_opt_mdd_MN"].between(lo, hi).all()
+    # At 300 km/h a soft pad on a stiff subgrade gives the least MDD, for every r (§3.6).
+    k = json.loads((folder / "key_numbers.json").read_text())
+    for r in (0.25, 0.75):
+        best = k["grid_minimum_mdd"][f"300 km/h, r={r:g}"]
+        assert (best["kb_MN"], best["kp_MN"]) == (200.0, 30.0)
+    for name in ("grid.csv", "optimum.csv", "summary.md", "design_contours.png", "design_surfaces.png"):
+        assert (folder / name).stat().st_size > 0
+
+
+def test_design_returns_the_minimum_of_its_curve() -> None:
+    d = studies.design(300.0, 50.0, points=5, jobs=JOBS, show_progress=False)
+    assert d.mdd_min_J <= d.curve["mdd_J"].min() + 1e-12
+    assert 30.0 <= d.kp_opt_mdd_MN <= 1000.0
+    # At 300 km/h on the nominal subgrade the softest pad is best (Fig. 8a, Fig. 10).
+    assert d.kp_opt_mdd_MN == pytest.approx(30.0)
+    assert d.curve["mdd_J"].iloc[-1] > 3 * d.mdd_min_J
+
+
+# ---------------------------------------------------------------- writer and CLI
+
+
+def test_study_cli_writes_png_csv_and_summary(tmp_path: Path) -> None:
+    res = CliRunner().invoke(app, ["study", "stiffness-ratio", "--out", str(tmp_path), "--jobs", str(JOBS),
+                                   "--resolution", "coarse"])
+    assert res.exit_code == 0, res.output
+    folder = tmp_path / "stiffness-ratio"
+    for name in ("measures.csv", "resonance.csv", "stiffness_ratio.png", "summary.md", "key_numbers.json"):
+        assert (folder / name).stat().st_size > 0
+    assert (folder / "stiffness_ratio.png").stat().st_size < 200_000
+    summary = (folder / "summary.md").read_text()
+    assert "mdd_0.25_over_0.75" in summary
+    assert "![stiffness_ratio.png](stiffness_ratio.png)" in summary
+
+
+def test_cli_rejects_bad_input(tmp_path: Path) -> None:
+    runner = CliRunner()
+    res = runner.invoke(app, ["study", "fig99", "--out", str(tmp_path)])
+    assert res.exit_code == 2
+    assert "valid: convergence" in res.output
+    res = runner.invoke(app, ["study", "subgrade", "--resolution", "medium", "--out", str(tmp_path)])
+    assert res.exit_code == 2
+    res = runner.invoke(app, ["design", "--speed", "140", "--ballast-stiffness", "-5"])
+    assert res.exit_code == 2
+    assert "--ballast-stiffness" in res.output
+    res = runner.invoke(app, ["design", "--speed", "140", "--ballast-stiffness", "50", "--r", "1.5"])
+    assert res.exit_code == 2
+    assert "--r" in res.output
+
+
+def test_design_cli_json(tmp_path: Path) -> None:
+    res = CliRunner().invoke(app, ["design", "--speed", "140", "--ballast-stiffness", "100", "--r", "0.5",
+                                   "--points", "4", "--jobs", str(JOBS), "--json", "--out", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.output)
+    assert 30.0 <= out["pad_stiffness_opt_mdd_MN_per_m"] <= 1000.0
+    assert len(out["curve"]["kp_MN"]) == 4
+    assert (tmp_path / "design.png").stat().st_size > 0
+
+
+def test_saturation_count() -> None:
+    assert studies.saturation_count([1, 2, 3, 4, 5], [1.0, 2.0, 2.5, 2.55, 2.56]) == 3
+    assert studies.saturation_count([1, 2, 3], [1.0, 1.0, 1.0]) == 1
+    assert studies.saturation_count([1, 2, 3], [1.0, 2.0, 3.0]) == 3
+
+
+def test_first_peak() -> None:
+    v = np.arange(10.0, 200.0, 5.0)
+    y = v + 30 * np.exp(-(((v - 120) / 10) ** 2))
+    s, val, prom = studies.first_peak(v, y)
+    assert s == 120.0
+    assert prom > 0
+    assert np.isnan(studies.first_peak(v, v)[0])
