@@ -453,3 +453,71 @@ def test_replay_bad_files_exit_2(tmp_path: Path, run: dict) -> None:
     result = runner.invoke(app, ["replay", str(junk)])
     assert result.exit_code == 2
     assert "not a Rerun recording" in result.output
+
+
+# --------------------------------------------------------------------------------------
+# from_pipeline (duck-typed pipeline objects, the store's real input classes)
+# --------------------------------------------------------------------------------------
+def test_from_pipeline_builds_records_equal_to_the_store_inputs(tmp_path: Path, run: dict) -> None:
+    from types import SimpleNamespace
+
+    from trackdeg.store import EvaluationInput, HotspotInput, RunInput
+
+    e = run["evaluations"][0]
+    t = run["tracks"][0]
+    profile = SimpleNamespace(line_id=t.line_id, track=t.track, sleeper=tuple(t.sleeper.tolist()),
+                              chainage_m=tuple(t.chainage_m.tolist()),
+                              stiffness_MN_per_m=tuple(t.stiffness_MN_per_m.tolist()),
+                              baseline_MN_per_m=tuple(t.baseline_MN_per_m.tolist()), r=tuple(t.r.tolist()))  # fmt: skip
+    hotspot = SimpleNamespace(line_id="L1", track="1", first_sleeper=120, last_sleeper=120)
+    sections = [SimpleNamespace(key=f"L1|1|120|{d}", direction=d, hotspot=hotspot) for d in ("up", "down")]
+    mapped = SimpleNamespace(profiles={("L1", "1"): profile}, sections=sections)
+    uniform = float(np.median(e.energy_J))
+    outcomes = [
+        SimpleNamespace(section_key=s.key, traffic="passenger", speed_kmh=e.speed_kmh, unsprung_mass_kg=900.0,
+                        wheel_load_kN=100.0, axles_per_day=axles, rms_J=e.rms_J, mdd_J=e.mdd_J * scale,
+                        mdd_index=e.mdd_index, rms_dd_J=e.rms_dd_J, converged=True,
+                        sleepers=tuple(e.sleepers.tolist()), chainage_m=tuple(e.chainage_m.tolist()),
+                        energy_J=tuple(e.energy_J.tolist()), dd_J=tuple((e.energy_J - uniform).tolist()),
+                        contact_force_time_s=tuple(e.contact_time_s.tolist()),
+                        contact_force_N=tuple(e.contact_force_N.tolist()),
+                        history_time_s=tuple(e.history_time_s.tolist()),
+                        rail_displacement_m=tuple(e.rail_displacement_m.tolist()),
+                        sleeper_displacement_m=tuple(e.sleeper_displacement_m.tolist()))
+        for s, axles, scale in ((sections[0], 100.0, 1.0), (sections[1], 100.0, 2.0))
+    ]  # fmt: skip
+    store_inputs = SimpleNamespace(
+        run=RunInput(input_hashes={"profile": "0" * 64}, parameters={}, solver_version="1",
+                     started_at=datetime(2026, 12, 14, 20, tzinfo=UTC), timings={"solve_s": 1.5}),
+        tracks=[object()],
+        hotspots=[HotspotInput(key=s.key, line_id="L1", track="1", first_sleeper=120, last_sleeper=120,
+                               chainage_m=1072.0, n1=N1, n2=1, n3=N3, r_values=(0.25,),
+                               baseline_stiffness_MN_per_m=50.0, direction=s.direction) for s in sections],
+        evaluations=[EvaluationInput(hotspot=o.section_key, traffic=o.traffic, speed_kmh=o.speed_kmh,
+                                     unsprung_mass_kg=o.unsprung_mass_kg, wheel_load_kN=o.wheel_load_kN,
+                                     axles_per_day=o.axles_per_day, rms_J=o.rms_J, mdd_J=o.mdd_J,
+                                     mdd_index=o.mdd_index, rms_dd_J=o.rms_dd_J, dd_degraded_J=0.0,
+                                     uniform_energy_J=uniform, converged=True, achieved_tolerance=0.0,
+                                     sleepers=o.sleepers, chainage_m=o.chainage_m, energy_J=o.energy_J,
+                                     dd_J=o.dd_J) for o in outcomes],
+    )  # fmt: skip
+    summary, tracks, evaluations = rec.from_pipeline(mapped, outcomes, store_inputs, run_id=5, run_key="abc",
+                                                     hotspot_ids={sections[0].key: 41, sections[1].key: 42})
+    assert (summary.run_id, summary.n_tracks, summary.n_hotspots, summary.n_evaluations) == (5, 1, 2, 2)
+    assert summary.created_at == datetime(2026, 12, 14, 20, tzinfo=UTC)
+    assert summary.timings == {"solve_s": 1.5}
+    # the store's ranking: the `down` section has twice the MDD at the same traffic
+    assert [(r["rank"], r["hotspot_id"], r["direction"]) for r in summary.top] == [(1, 42, "down"), (2, 41, "up")]
+    assert [ev.hotspot_id for ev in evaluations] == [41, 42]
+    assert [ev.direction for ev in evaluations] == ["up", "down"]
+    np.testing.assert_array_equal(evaluations[0].energy_J, e.energy_J)
+    np.testing.assert_array_equal(evaluations[0].dd_J, np.diff(e.energy_J))  # Eq. 45, not E_i - E_uniform
+    np.testing.assert_array_equal(evaluations[0].contact_force_N, e.contact_force_N)
+    np.testing.assert_array_equal(tracks[0].stiffness_MN_per_m, t.stiffness_MN_per_m)
+    paths = rec.recording_paths(tmp_path, summary.run_id)
+    write_mcap(paths[0], summary, tracks, evaluations)
+    write_rrd(paths[1], summary, tracks, evaluations)
+    assert read_mcap(paths[0])["/run/summary"][0]["top"][0]["hotspot_key"] == sections[1].key
+    assert {v["origin"] for v in read_rrd(paths[1]).views if v["class"] == "BarChart"} == {
+        "hotspots/42/energy_by_speed", "hotspots/41/energy_by_speed"}  # fmt: skip
+    assert rec._hotspot_order(summary, evaluations) == [42, 41]

@@ -327,6 +327,128 @@ class RunSummary:
 
 
 # --------------------------------------------------------------------------------------
+# From the pipeline
+# --------------------------------------------------------------------------------------
+#: Ranked hotspots in ``RunSummary.top`` built by :func:`from_pipeline`.
+TOP_N = 10
+
+
+def from_pipeline(
+    mapped: Any,
+    outcomes: Sequence[Any],
+    store_inputs: Any,
+    *,
+    run_id: int,
+    run_key: str,
+    hotspot_ids: Mapping[str, int] | None = None,
+    created_at: datetime | None = None,
+    top_n: int = TOP_N,
+) -> tuple[RunSummary, list[TrackRecord], list[EvaluationRecord]]:
+    """The records of one run from the pipeline's objects (duck-typed; no pipeline import).
+
+    Parameters
+    ----------
+    mapped
+        ``trackdeg.pipeline.MappedNetwork``: ``profiles`` ((line_id, track) -> profile with
+        ``line_id, track, sleeper, chainage_m, stiffness_MN_per_m, baseline_MN_per_m, r``) and
+        ``sections`` (each with ``key``, ``direction`` and ``hotspot.line_id/track/first_sleeper/last_sleeper``).
+    outcomes
+        ``trackdeg.pipeline.EvaluationOutcome`` per solve (``section_key``, ``traffic``, ``speed_kmh``,
+        ..., ``energy_J``, ``contact_force_time_s``, ...). Their ``dd_J`` (E_i - E_uniform, the
+        store's per-support profile) is not used: the record's ``dd_J`` is DD_i = E_{i+1} - E_i (Eq. 45).
+    store_inputs
+        ``trackdeg.pipeline.StoreInputs``: ``run`` (``started_at``, ``finished_at``, ``timings``),
+        ``tracks``, ``hotspots`` and ``evaluations`` (ranked with the store's own
+        :func:`trackdeg.store.write.rank`, so ``top`` equals the store's ranking).
+    run_id, run_key
+        The store's run id and key.
+    hotspot_ids
+        Hotspot key -> the store's hotspot id; default: 1-based position in ``store_inputs.hotspots``.
+    created_at
+        Run start (UTC); default ``store_inputs.run.started_at``, else ``finished_at``, else now.
+    top_n
+        Ranked hotspots kept in ``RunSummary.top``.
+    """
+    from trackdeg.store.write import rank
+
+    hotspot_inputs = list(store_inputs.hotspots)
+    ids = dict(hotspot_ids) if hotspot_ids is not None else {h.key: i for i, h in enumerate(hotspot_inputs, 1)}
+    sections = {s.key: s for s in mapped.sections}
+    tracks = [
+        TrackRecord(p.line_id, p.track, p.sleeper, p.chainage_m, p.stiffness_MN_per_m, p.baseline_MN_per_m, p.r)
+        for p in mapped.profiles.values()
+    ]
+    evaluations = []
+    for o in outcomes:
+        section = sections[o.section_key]
+        h = section.hotspot
+        energy = np.asarray(o.energy_J, dtype=np.float64)
+        evaluations.append(
+            EvaluationRecord(
+                hotspot_id=ids[o.section_key],
+                line_id=h.line_id,
+                track=h.track,
+                direction=section.direction,
+                traffic=o.traffic,
+                speed_kmh=o.speed_kmh,
+                unsprung_mass_kg=o.unsprung_mass_kg,
+                wheel_load_kN=o.wheel_load_kN,
+                first_sleeper=h.first_sleeper,
+                last_sleeper=h.last_sleeper,
+                sleepers=o.sleepers,
+                chainage_m=o.chainage_m,
+                energy_J=energy,
+                dd_J=np.diff(energy),  # DD_i = E_{i+1} - E_i (Eq. 45)
+                rms_J=o.rms_J,
+                mdd_J=o.mdd_J,
+                mdd_index=o.mdd_index,
+                rms_dd_J=o.rms_dd_J,
+                converged=o.converged,
+                contact_time_s=o.contact_force_time_s,
+                contact_force_N=o.contact_force_N,
+                history_time_s=o.history_time_s,
+                rail_displacement_m=o.rail_displacement_m,
+                sleeper_displacement_m=o.sleeper_displacement_m,
+            )
+        )
+    by_key = {h.key: h for h in hotspot_inputs}
+    top = []
+    for score in rank(hotspot_inputs, list(store_inputs.evaluations))[:top_n]:
+        h = by_key[score.hotspot]
+        top.append(
+            {
+                "rank": score.rank,
+                "hotspot_id": ids.get(score.hotspot),
+                "hotspot_key": score.hotspot,
+                "line_id": score.line_id,
+                "track": score.track,
+                "first_sleeper": h.first_sleeper,
+                "last_sleeper": h.last_sleeper,
+                "direction": h.direction,
+                "score_J_per_year": score.score_J_per_year,
+                "score_rms_J_per_year": score.score_rms_J_per_year,
+                "worst_traffic": score.worst_traffic,
+                "worst_mdd_J": score.worst_mdd_J,
+            }
+        )
+    run = store_inputs.run
+    when = created_at or run.started_at or run.finished_at or datetime.now(UTC)
+    if when.tzinfo is None:
+        when = when.replace(tzinfo=UTC)  # the store's naive datetimes are UTC
+    summary = RunSummary(
+        run_id=run_id,
+        run_key=run_key,
+        created_at=when,
+        n_tracks=len(store_inputs.tracks) or len(tracks),
+        n_hotspots=len(hotspot_inputs),
+        n_evaluations=len(evaluations),
+        top=top,
+        timings=dict(run.timings),
+    )
+    return summary, tracks, evaluations
+
+
+# --------------------------------------------------------------------------------------
 # Names
 # --------------------------------------------------------------------------------------
 _UNSAFE_RUN = re.compile(r"[^\w.\-]+")  # anything but unicode letters, digits, _, ., -
