@@ -38,7 +38,8 @@ def test_solve_table(tmp_path: Path) -> None:
     res = runner.invoke(app, ["solve", str(write(tmp_path, {"speed_kmh": 100, "section": {"n1": 3, "n3": 6,
                                                                                        "degraded": [0.5]}}))])
     assert res.exit_code == 0, res.output
-    assert "MDD" in res.stdout and "converged" in res.stdout
+    assert "MDD" in res.stdout
+    assert "converged" in res.stdout
 
 
 def test_measured_period(tmp_path: Path) -> None:
