@@ -155,8 +155,8 @@ RESOLUTIONS: dict[str, Resolution] = {
         few_speeds_kmh=_grid(10, 300, 5),
         peak_speeds_kmh=_grid(10, 300, 5),
         ballast_stiffness_MN=(30.0, 40.0, 50.0, 60.0, 100.0, 200.0),
-        design_ballast_MN=(30.0, 40.0, 50.0, 60.0, 80.0, 100.0, 125.0, 150.0, 200.0),
-        design_pad_MN=_pad_axis(13),
+        design_ballast_MN=(30.0, 40.0, 50.0, 60.0, 70.0, 80.0, 100.0, 125.0, 150.0, 175.0, 200.0),
+        design_pad_MN=_pad_axis(17),
     ),
     # For tests: the trends at a handful of points.
     "coarse": Resolution(
@@ -600,6 +600,19 @@ def _key_ratio(t: Tables) -> dict[str, Any]:
                            "rms": _linearity(s["speed_kmh"].to_numpy(), s["rms_J"].to_numpy())}
     u = m[m["r"] == 0.25]
     lin["uniform"] = _linearity(u["speed_kmh"].to_numpy(), u["uniform_energy_J"].to_numpy())
+    growth = {}
+    lo, hi = _nearest(speeds, 150.0), _nearest(speeds, 300.0)
+    for r in (0.25, 0.5, 0.75):
+        s = m[m["r"] == r].sort_values("speed_kmh")
+        growth[f"r={r:g}"] = {
+            # Power-law exponent p of X ~ v^p between 150 and 300 km/h (p = 1: linear).
+            "mdd_exponent_150_300": math.log(_at(m, hi, "mdd_J", r=r) / _at(m, lo, "mdd_J", r=r)) / math.log(hi / lo),
+            "rms_exponent_150_300": math.log(_at(m, hi, "rms_J", r=r) / _at(m, lo, "rms_J", r=r)) / math.log(hi / lo),
+            "share_of_speed_steps_mdd_increasing": float((np.diff(s["mdd_J"].to_numpy()) > 0).mean()),
+            "share_of_speed_steps_rms_increasing": float((np.diff(s["rms_J"].to_numpy()) > 0).mean()),
+        }
+    growth["uniform"] = {"exponent_150_300": math.log(_at(m, hi, "uniform_energy_J", r=0.25)
+                                                      / _at(m, lo, "uniform_energy_J", r=0.25)) / math.log(hi / lo)}
     dd_share = float((m["mdd_offset"] == 0).mean())
     return {
         "at_speed": ratios,
@@ -607,6 +620,7 @@ def _key_ratio(t: Tables) -> dict[str, Any]:
         "speeds_not_ordered_kmh": [float(v) for v, ok in zip(speeds, order, strict=True) if not ok],
         "share_of_speeds_progressive": float(np.mean(progressive)),
         "linearity": lin,
+        "growth": growth,
         "share_of_rows_mdd_at_degraded": dd_share,
         "mdd_offsets_seen": sorted(int(x) for x in m["mdd_offset"].unique()),
         "resonance": t["resonance"].round(2).to_dict(orient="records")[0],
@@ -843,6 +857,9 @@ def _key_parameters(t: Tables) -> dict[str, Any]:
                                      for v in (80.0, 140.0, 300.0)},
                 "rms_over_nominal": {f"{_nearest(speeds, v):g}": float(ratios_rms[speeds.index(_nearest(speeds, v))])
                                      for v in (80.0, 140.0, 300.0)},
+                "mdd_over_nominal_min_max": [float(ratios_mdd.min()), float(ratios_mdd.max())],
+                "rms_over_nominal_min_max": [float(ratios_rms.min()), float(ratios_rms.max())],
+                "share_of_speeds_mdd_below_nominal": float((ratios_mdd < 1.0).mean()),
                 "max_abs_mdd_change": float(np.max(np.abs(ratios_mdd - 1.0))),
                 "speed_of_max_mdd_change_kmh": float(speeds[int(np.argmax(np.abs(ratios_mdd - 1.0)))]),
             }
@@ -1044,7 +1061,7 @@ def _pyplot() -> Any:
 
 
 #: Resolution of the saved figures [dots per inch]; keeps each PNG well under 200 kB.
-DPI = 80
+DPI = 72
 
 
 def _save(fig: Any, folder: Path, name: str, dpi: int = DPI) -> Path:
@@ -1224,7 +1241,7 @@ def _plot_design(t: Tables, folder: Path) -> list[Path]:
             a.plot_surface(X, Y, p.to_numpy(), alpha=0.6, linewidth=0)
         a.set(title=f"MDD, {v:g} km/h, r = {', '.join(f'{x:g}' for x in ratios)}", xlabel="k_b [MN/m]",
               ylabel="log10 k_p [MN/m]", zlabel="MDD [J]")
-    paths.append(_save(fig, folder, "design_surfaces", dpi=65))
+    paths.append(_save(fig, folder, "design_surfaces", dpi=60))
     # Fig. 10: contours of MDD and RMS at the largest r, optimum per k_b marked.
     rmax = ratios[-1]
     fig, ax = plt.subplots(2, len(speeds), figsize=(4.6 * len(speeds), 7.5), constrained_layout=True)
@@ -1241,7 +1258,7 @@ def _plot_design(t: Tables, folder: Path) -> list[Path]:
             a.set(yscale="log", xlabel="k_b [MN/m]", ylabel="k_p [MN/m]",
                   title=f"{col[:-2].upper()}, {v:g} km/h, r = {rmax:g}")
             a.legend(fontsize=7)
-    paths.append(_save(fig, folder, "design_contours", dpi=65))
+    paths.append(_save(fig, folder, "design_contours", dpi=60))
     return paths
 
 
