@@ -15,8 +15,11 @@ Numerical choices, the same in every study unless a study says otherwise
   set and speed, so that RMS (Eq. 43, taken over the whole period: N_e = N, see MODEL_NOTES) is
   averaged over the same length in every curve of a figure. Every row carries
   ``end_deviation``, max |E_first / E_uniform - 1|, |E_last / E_uniform - 1|: the end criterion
-  of §3.2, which each summary reports (its maximum over the study). With several degraded
-  supports N is kept at 43 (N3 = 36 - N2).
+  of §3.2, which each summary reports (its maximum over the study). Where it exceeds 0.5 %
+  (a long, lightly damped wake: soft pads or stiff subgrade at high speed) the period is
+  lengthened behind the defect and the indicators are taken over the same N_e = 43 supports
+  of the longer period (``n3_period`` says which N3 was solved). With several degraded
+  supports N_e is kept at 43 (N3 = 36 - N2).
 - Ballast damping: constant damping ratio c_b / k_b = 55e3 / 50e6 s (``constant_ratio``) by
   default; the benchmark of Fig. 4 uses constant c_b = 55 kN s/m (``constant``).
 
@@ -41,7 +44,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from trackdeg.errors import ConvergenceWarning, ParameterError
-from trackdeg.model import SolverSettings, calibrate_section_lengths, receptance, solve
+from trackdeg.model import SolverSettings, calibrate_section_lengths, indicators, receptance, solve
 from trackdeg.params import (
     NOMINAL_SLEEPER_SPACING,
     NOMINAL_SUPPORT,
@@ -213,6 +216,8 @@ class Case:
         nh [-].
     keep_energy : bool
         Keep E_i of every support in the row (``energy_J``, a list).
+    extend : bool
+        Lengthen N3 where the §3.2 end criterion fails (see :func:`solve_case`).
     labels : tuple of (str, value)
         Columns copied into the row (the study's variables).
     """
@@ -228,6 +233,7 @@ class Case:
     n3: int = N3
     harmonics: int = HARMONICS
     keep_energy: bool = False
+    extend: bool = True
     labels: tuple[tuple[str, Any], ...] = ()
 
     def track(self) -> Track:
@@ -239,35 +245,56 @@ class Case:
         )
 
 
+#: How often :func:`solve_case` lengthens N3 (x1.5 each) when the end criterion fails [-].
+MAX_EXTENSIONS = 3
+
+
 def solve_case(case: Case) -> dict[str, Any]:
     """Solve one :class:`Case`; the row of the study's table.
+
+    The indicators are taken over the window N_e of the case's N1 + N2 + N3 supports (the
+    same in every row of a study). If the §3.2 end criterion fails (E at either end of the
+    period more than :data:`END_TOLERANCE` off the uniform value) and ``case.extend``, the
+    period is lengthened behind the defect (N3 x1.5, up to :data:`MAX_EXTENSIONS` times) and
+    the indicators are taken over the same window of the longer period.
 
     Columns: the labels, ``speed_kmh`` [km/h], ``rms_J``, ``rms_dd_J``, ``mdd_J``,
     ``dd_degraded_J`` (|DD| after the last degraded support), ``uniform_energy_J`` [J],
     ``mdd_offset`` (DD index of MDD minus N1: 0 = between the first degraded support and the
-    next) [-], ``end_deviation`` (§3.2 end criterion) [-], ``converged``, ``n_supports``.
+    next) [-], ``end_deviation`` (§3.2 end criterion of the period solved) [-], ``converged``,
+    ``n_supports`` (N_e) and ``n3_period`` (N3 of the period solved) [-].
     """
-    track = case.track()
     settings = SolverSettings(harmonics=case.harmonics, histories=False)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        res = solve(track, case.wheel, case.speed_kmh * KMH, settings)
-    u = res.uniform_energy
+    window = case.n1 + len(case.ratios) + case.n3 if case.ratios else 1
+    n3 = case.n3
+    for attempt in range(MAX_EXTENSIONS + 1):
+        track = replace(case, n3=n3).track()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            res = solve(track, case.wheel, case.speed_kmh * KMH, settings)
+        u = res.uniform_energy
+        end_dev = float(max(abs(res.energy[0] / u - 1.0), abs(res.energy[-1] / u - 1.0)))
+        if not (case.extend and case.ratios) or end_dev <= END_TOLERANCE or attempt == MAX_EXTENSIONS:
+            break
+        n3 = int(math.ceil(1.5 * n3))
+    energy = res.energy[:window]
+    _, mdd, mdd_index, rms, rms_dd = indicators(energy)
     row: dict[str, Any] = dict(case.labels)
     row.update(
         speed_kmh=case.speed_kmh,
-        rms_J=res.rms,
-        rms_dd_J=res.rms_dd,
-        mdd_J=res.mdd,
+        rms_J=rms,
+        rms_dd_J=rms_dd,
+        mdd_J=mdd,
         dd_degraded_J=abs(res.dd_degraded) if case.ratios else 0.0,
         uniform_energy_J=u,
-        mdd_offset=(res.mdd_index - case.n1) if case.ratios else 0,
-        end_deviation=max(abs(res.energy[0] / u - 1.0), abs(res.energy[-1] / u - 1.0)),
+        mdd_offset=(mdd_index - case.n1) if case.ratios else 0,
+        end_deviation=end_dev,
         converged=bool(res.converged),
-        n_supports=track.n_supports,
+        n_supports=window,
+        n3_period=n3,
     )
     if case.keep_energy:
-        row["energy_J"] = res.energy.tolist()
+        row["energy_J"] = energy.tolist()
     return row
 
 
@@ -419,11 +446,11 @@ def convergence(res: str | Resolution = "full", *, jobs: int = 1, show_progress:
     r = resolution(res)
     speed = 300.0
     cases = [
-        Case(speed, n1=n1, n3=n3, harmonics=1, keep_energy=True,
+        Case(speed, n1=n1, n3=n3, harmonics=1, keep_energy=True, extend=False,
              labels=(("variant", f"N1={n1}, N3={n3}, nh=1"), ("family", "lengths"), ("n1", n1), ("n3", n3), ("nh", 1)))
         for n1, n3 in r.convergence_lengths
     ] + [
-        Case(speed, harmonics=nh, keep_energy=True,
+        Case(speed, harmonics=nh, keep_energy=True, extend=False,
              labels=(("variant", f"N1={N1}, N3={N3}, nh={nh}"), ("family", "harmonics"), ("n1", N1), ("n3", N3),
                      ("nh", nh)))
         for nh in r.convergence_harmonics
