@@ -1171,7 +1171,7 @@ def _plot_count(t: Tables, folder: Path) -> list[Path]:
     m, s = t["measures"], t["saturation"]
     speeds = sorted(m["speed_kmh"].unique())
     show = sorted({_nearest(speeds, v) for v in (40, 80, 140, 200, 250, 300)})
-    fig, ax = plt.subplots(1, 3, figsize=(14, 3.8), constrained_layout=True)
+    fig, ax = plt.subplots(1, 4, figsize=(17, 3.8), constrained_layout=True)
     for v in show:
         g = m[np.isclose(m["speed_kmh"], v)].sort_values("n_degraded")
         ax[0].plot(g["n_degraded"], g["rms_J"], "o-", ms=3, label=f"{v:g} km/h")
@@ -1179,11 +1179,19 @@ def _plot_count(t: Tables, folder: Path) -> list[Path]:
     ax[0].set(title="(a) RMS", xlabel="adjacent degraded supports", ylabel="[J]")
     ax[1].set(title="(b) MDD", xlabel="adjacent degraded supports", ylabel="[J]")
     ax[1].legend(fontsize=7)
-    for n in sorted(m["n_degraded"].unique()):
-        col = f"mdd_{n}_over_1"
-        ax[2].plot(s["speed_kmh"], s[col], label=f"{n} degraded")
+    counts = sorted(m["n_degraded"].unique())
+    for n in counts:
+        ax[2].plot(s["speed_kmh"], s[f"mdd_{n}_over_1"], label=f"{n} degraded")
     ax[2].set(title="(c) MDD(n) / MDD(1) over speed", xlabel="speed [km/h]", ylabel="[-]")
     ax[2].legend(fontsize=7)
+    if 3 in counts:
+        for n in counts:
+            if n > 3:
+                ax[3].plot(s["speed_kmh"], s[f"mdd_{n}_over_1"] / s["mdd_3_over_1"], label=f"{n} degraded")
+        ax[3].axhspan(1 - CLAIM_TOLERANCE, 1 + CLAIM_TOLERANCE, color="grey", alpha=0.2,
+                      label=f"+/-{CLAIM_TOLERANCE:.0%} of MDD(3)")
+        ax[3].set(title="(d) MDD(n) / MDD(3): the paper's saturation claim", xlabel="speed [km/h]", ylabel="[-]")
+        ax[3].legend(fontsize=7)
     for a in ax:
         a.grid(alpha=0.3)
     fig.suptitle("Fig. 6: number of adjacent degraded supports, r = 0.25")
