@@ -1,27 +1,37 @@
-"""``make demo``: the nominal Table 1 track with one hanging sleeper (r = 0.25) at 100 and
-300 km/h. (The pipeline issue makes this the full ranking run on data/sample/.)"""
+"""``make demo``: rank the hotspots of the sample network (``data/sample/``) with the
+``rank-network`` Prefect flow into a SQLite store under ``out/``, print the top-10 hotspots
+and the paths of the run's MCAP and Rerun recordings.
+
+Runs offline with a temporary local Prefect server (``PREFECT_HOME`` = ``.prefect/`` in the
+working directory). A second ``make demo`` finds the run in the store (same inputs, same run
+key) and reuses the cached solves.
+"""
 
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
-from trackdeg.model import SolverSettings, solve_hotspot
-from trackdeg.params import NOMINAL_SLEEPER_SPACING, NOMINAL_SUPPORT, RAIL_PROFILES, Wheel
+from trackdeg.cli_run import configure_prefect_environment, print_result, run_network
+
+#: The sample network shipped with the repository.
+SAMPLE_DIR = Path(__file__).resolve().parents[2] / "data" / "sample"
+#: Where the demo writes its store and recordings (git-ignored).
+DEMO_OUT = Path("out")
+DEMO_DB_URL = f"sqlite:///{DEMO_OUT / 'demo.db'}"
 
 
 def main() -> None:
-    print("trackdeg demo: nominal track (Table 1), one degraded support r = 0.25, constant damping ratio")
-    print(f"{'speed':>8} {'N1':>4} {'N3':>4} {'E_uniform':>10} {'RMS':>8} {'MDD':>8} {'at':>4} {'DD_deg':>8} {'time':>7}")
-    for kmh in (100.0, 300.0):
-        t0 = time.perf_counter()
-        r = solve_hotspot(
-            RAIL_PROFILES["54E1"], NOMINAL_SUPPORT, [0.25], Wheel(), kmh / 3.6,
-            sleeper_spacing=NOMINAL_SLEEPER_SPACING, settings=SolverSettings(),
-        )
-        dt = time.perf_counter() - t0
-        s = r.settings
-        print(f"{kmh:6.0f}km/h {s['n1']:4d} {s['n3']:4d} {r.uniform_energy:9.3f}J {r.rms:7.3f}J {r.mdd:7.3f}J "
-              f"{r.mdd_index:4d} {r.dd_degraded:7.3f}J {dt:6.2f}s  {'converged' if r.converged else 'NOT converged'}")
+    """Run the demo and print what it did."""
+    t0 = time.perf_counter()
+    configure_prefect_environment()
+    DEMO_OUT.mkdir(parents=True, exist_ok=True)
+    print(f"trackdeg demo: ranking the hotspots of {SAMPLE_DIR} into {DEMO_DB_URL}")
+    result = run_network(SAMPLE_DIR / "profile.csv", SAMPLE_DIR / "operations.csv", db=DEMO_DB_URL,
+                         out=DEMO_OUT, label="make demo")
+    print_result(result)
+    print(f"demo wall time {time.perf_counter() - t0:.1f} s; replay with: trackdeg replay {result.recordings.rrd}"
+          if result.recordings is not None else f"demo wall time {time.perf_counter() - t0:.1f} s")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,250 @@
+"""The Prefect 3 flow ``rank-network``: thin tasks around :mod:`trackdeg.pipeline`.
+
+Tasks, in order:
+
+1. ``ingest-and-map`` — :func:`trackdeg.pipeline.load_and_map` (bad input fails here, before
+   anything is written);
+2. ``evaluate`` — :func:`trackdeg.pipeline.evaluate_section`, one task per section x traffic
+   class (``task.map``), cached on :func:`trackdeg.pipeline.evaluation_cache_key` (section key
+   and model content, traffic class, solver version and settings) with persisted results, so a
+   re-run after a crash reuses every finished solve;
+3. ``store`` — :func:`trackdeg.store.write_run` (one transaction, idempotent by run key),
+   retried 3 times after 1, 2 and 4 s;
+4. ``recordings`` — MCAP and Rerun files, staged in a temporary folder and moved into
+   ``out_dir`` at the end;
+5. ``artifact`` — a markdown artifact ``hotspot-ranking`` with the top hotspots and the
+   per-line summary.
+
+Where the solves run: the flow's task runner (:data:`LOCAL_TASK_RUNNER`, see
+``docs/DEPLOYMENT.md`` for the measured choice), or with ``dask_address`` a prefect-dask
+``DaskTaskRunner(address=...)``. Dask workers need a Prefect API to report to: run them
+against a Prefect server (``PREFECT_API_URL``); without one every worker process starts its
+own temporary server (slow, but correct), and the flow logs a warning saying so.
+
+Import this module only after the Prefect environment is set (``PREFECT_HOME``, telemetry
+off): :func:`trackdeg.cli_run.configure_prefect_environment` does it for the CLI.
+"""
+
+from __future__ import annotations
+
+import shutil
+import time
+from collections.abc import Callable, Sequence
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from prefect import flow, get_run_logger, task
+from prefect.artifacts import create_markdown_artifact
+from prefect.cache_policies import NO_CACHE
+from prefect.context import TaskRunContext
+from prefect.futures import PrefectFuture, as_completed
+from prefect.settings import PREFECT_API_URL
+from prefect.task_runners import ThreadPoolTaskRunner
+from prefect.utilities.annotations import quote
+
+from trackdeg import pipeline
+from trackdeg.ingest import TrafficClass
+from trackdeg.sections import Section
+
+#: Concurrent solves of the default (local) runner. Two threads on two cores: the solver's
+#: numpy kernels release the GIL for part of each solve (measured speed-up in DEPLOYMENT.md).
+LOCAL_WORKERS = 2
+
+#: The flow's default task runner.
+LOCAL_TASK_RUNNER = ThreadPoolTaskRunner(max_workers=LOCAL_WORKERS)
+
+#: Key of the markdown artifact.
+ARTIFACT_KEY = "hotspot-ranking"
+
+#: Store write retries and their delays [s].
+STORE_RETRIES = 3
+STORE_RETRY_DELAYS_S = [1, 2, 4]
+
+
+# --------------------------------------------------------------------------------------
+# Progress hooks (the CLI's progress bar; called in the flow's process)
+# --------------------------------------------------------------------------------------
+_progress: dict[str, Callable[[int], None] | None] = {"total": None, "done": None}
+
+
+def set_progress(on_total: Callable[[int], None] | None, on_done: Callable[[int], None] | None) -> None:
+    """Install callbacks: ``on_total(n)`` once the number of solves is known, ``on_done(k)``
+    after each finished (or cached) solve. ``None`` removes them."""
+    _progress["total"], _progress["done"] = on_total, on_done
+
+
+def _report(name: str, value: int) -> None:
+    hook = _progress[name]
+    if hook is not None:
+        hook(value)
+
+
+# --------------------------------------------------------------------------------------
+# Tasks
+# --------------------------------------------------------------------------------------
+def evaluation_task_cache_key(context: TaskRunContext | None, parameters: dict[str, Any]) -> str:
+    """Prefect ``cache_key_fn`` of the evaluate task (see :func:`trackdeg.pipeline.evaluation_cache_key`)."""
+    return "evaluate-" + pipeline.evaluation_cache_key(parameters["section"], parameters["traffic"])
+
+
+@task(name="ingest-and-map", cache_policy=NO_CACHE)
+def ingest_task(profile: str, operations: str, mapping: dict[str, Any]) -> pipeline.MappedNetwork:
+    """Validate, ingest and map the network (raises InputError on bad files)."""
+    logger = get_run_logger()
+    mapped = pipeline.load_and_map(profile, operations, **mapping)
+    net = mapped.network
+    logger.info("mapped %d track(s), %d profile rows, %d section(s) in %.2f s (+ %.2f s profiles)",
+                len(net.summaries), net.n_rows, len(net.sections), mapped.timings["map_s"],
+                mapped.timings["profiles_s"])
+    for w in net.warnings[:20]:
+        logger.warning("input warning: %s", w)
+    return mapped
+
+
+@task(name="evaluate", cache_key_fn=evaluation_task_cache_key, persist_result=True,
+      task_run_name="evaluate {section.key} {traffic.name}")
+def evaluate_task(section: Section, traffic: TrafficClass) -> pipeline.EvaluationOutcome:
+    """One solve (cached on content; a cached result does not run this body)."""
+    out = pipeline.evaluate_section(section, traffic)
+    get_run_logger().debug("solved %s %s in %.3f s", section.key, traffic.name, out.solve_s)
+    return out
+
+
+@task(name="store", retries=STORE_RETRIES, retry_delay_seconds=STORE_RETRY_DELAYS_S, cache_policy=NO_CACHE)
+def store_task(db_url: str | None, inputs: pipeline.StoreInputs) -> Any:
+    """Write the run to the store in one transaction (retried with back-off)."""
+    from trackdeg.settings import mask_url, resolve_db_url
+
+    t0 = time.perf_counter()
+    outcome = pipeline.write_store(db_url, inputs)
+    get_run_logger().info("%s run %d (%s...) in %s: %d hotspot(s), %d evaluation(s), %.2f s",
+                          "wrote" if outcome.created else "found existing", outcome.run_id,
+                          outcome.run_key[:12], mask_url(resolve_db_url(db_url)), len(inputs.hotspots),
+                          len(inputs.evaluations), time.perf_counter() - t0)
+    return outcome
+
+
+@task(name="recordings", cache_policy=NO_CACHE)
+def recordings_task(mapped: pipeline.MappedNetwork, outcomes: list[pipeline.EvaluationOutcome],
+                    inputs: pipeline.StoreInputs, run_id: int, run_key: str,
+                    out_dir: str, db_url: str | None) -> pipeline.RecordingPaths:
+    """Write ``run-<id>.mcap`` / ``.rrd`` into a staging folder, then move them into ``out_dir``."""
+    t0 = time.perf_counter()
+    staging = pipeline.staging_dir_for(out_dir)
+    try:
+        ids = pipeline.store_hotspot_ids(db_url, run_id)
+        staged = pipeline.build_recordings(mapped, outcomes, inputs, run_id, run_key, staging, ids)
+        paths = pipeline.publish_recordings(staged, out_dir)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    get_run_logger().info("recordings %s, %s in %.2f s", paths.mcap, paths.rrd, time.perf_counter() - t0)
+    return paths
+
+
+def ranking_markdown(result: pipeline.NetworkResult) -> str:
+    """The artifact: run identity, timings, the top hotspots and the per-line summary."""
+    lines = [f"# Hotspot ranking, run {result.run_id}", "",
+             f"run key `{result.run_key[:16]}`, {result.n_sections} section(s), "
+             f"{result.n_evaluations} evaluation(s)", "",
+             "| rank | hotspot | line | track | chainage [m] | min r | worst traffic | MDD [J] | score [J/yr] |",
+             "|---:|---|---|---|---:|---:|---|---:|---:|"]
+    for r in result.ranking:
+        lines.append(f"| {r['rank']} | `{r['hotspot']}` | {r['line_id']} | {r['track']} | {r['chainage_m']:.1f} "
+                     f"| {r['min_r']:.3f} | {r['worst_traffic']} | {r['worst_mdd_J']:.3f} "
+                     f"| {r['score_J_per_year']:.4g} |")
+    lines += ["", "## Per line", "", "| line | tracks | length [km] | hotspots | summed score [J/yr] |",
+              "|---|---:|---:|---:|---:|"]
+    for s in result.line_summary:
+        lines.append(f"| {s['line_id']} | {s['tracks']} | {s['length_km']:.2f} | {s['hotspots']} "
+                     f"| {s['score_J_per_year']:.4g} |")
+    lines += ["", "## Timings [s]", "", " ".join(f"{k}={v:.2f}" for k, v in result.timings.items())]
+    return "\n".join(lines)
+
+
+@task(name="artifact", cache_policy=NO_CACHE)
+def artifact_task(result: pipeline.NetworkResult) -> Any:
+    """Publish :func:`ranking_markdown` as the ``hotspot-ranking`` markdown artifact."""
+    return create_markdown_artifact(key=ARTIFACT_KEY, markdown=ranking_markdown(result),
+                                    description=f"Top {len(result.ranking)} hotspots of run {result.run_id}")
+
+
+# --------------------------------------------------------------------------------------
+# The flow
+# --------------------------------------------------------------------------------------
+def _collect(futures: Sequence[PrefectFuture[Any]]) -> list[pipeline.EvaluationOutcome]:
+    for _ in as_completed(list(futures)):
+        _report("done", 1)
+    return [f.result() for f in futures]
+
+
+def _evaluate(jobs: list[tuple[Section, TrafficClass]], dask_address: str | None) -> list[pipeline.EvaluationOutcome]:
+    if not jobs:
+        return []
+    if dask_address is None:
+        # quote(): no parameter introspection of the (deep) section dataclasses; it cost
+        # ~50 ms per task run, more than the solve itself.
+        return _collect(evaluate_task.map([quote(s) for s, _ in jobs], [quote(t) for _, t in jobs]))
+    from prefect_dask import DaskTaskRunner
+
+    if PREFECT_API_URL.value() is None:
+        get_run_logger().warning(
+            "dask: no PREFECT_API_URL, so every Dask worker starts its own temporary Prefect server; "
+            "run the workers against a Prefect server (docs/DEPLOYMENT.md)")
+    with DaskTaskRunner(address=dask_address) as runner:
+        futures = [runner.submit(evaluate_task, {"section": quote(s), "traffic": quote(t)}) for s, t in jobs]
+        return _collect(futures)
+
+
+@flow(name="rank-network", task_runner=LOCAL_TASK_RUNNER, log_prints=False)
+def rank_network(profile: str, operations: str, db_url: str | None = None, out_dir: str = "out",
+                 dask_address: str | None = None, mode: str = "idealised", recordings: bool = True,
+                 label: str | None = None) -> pipeline.NetworkResult:
+    """Rank a network's hotspots: ingest and map, evaluate every section x traffic class,
+    store atomically, write the MCAP/Rerun recordings, publish the ranking artifact.
+
+    Parameters
+    ----------
+    profile, operations : str
+        Paths of the measurement files (``docs/INPUT.md``).
+    db_url : str, optional
+        Store URL; default ``TRACKDEG_DB_URL``, else ``sqlite:///trackdeg.db``.
+    out_dir : str
+        Folder for ``run-<id>.mcap`` / ``run-<id>.rrd``.
+    dask_address : str, optional
+        Scheduler address (``tcp://host:8786``): run the solves through prefect-dask's
+        ``DaskTaskRunner`` there.
+    mode : {"idealised", "measured"}
+        Section model (:mod:`trackdeg.sections`).
+    recordings : bool
+        Write the recordings.
+    label : str, optional
+        Free text stored with the run.
+    """
+    logger = get_run_logger()
+    started = datetime.now(UTC)
+    t0 = time.perf_counter()
+    mapped = ingest_task(profile, operations, {"mode": mode})
+    jobs = pipeline.evaluation_jobs(mapped)
+    _report("total", len(jobs))
+    t1 = time.perf_counter()
+    outcomes = _evaluate(jobs, dask_address)
+    t2 = time.perf_counter()
+    logger.info("evaluated %d section x traffic class(es) in %.2f s (%.1f per s)", len(outcomes), t2 - t1,
+                len(outcomes) / max(t2 - t1, 1e-9))
+    timings = {**mapped.timings, "solve_s": t2 - t1}
+    inputs = pipeline.assemble_store_inputs(mapped, outcomes, started_at=started, timings=timings, label=label)
+    outcome = store_task(db_url, quote(inputs))
+    t3 = time.perf_counter()
+    timings["store_s"] = t3 - t2
+    paths = None
+    if recordings:
+        paths = recordings_task(quote(mapped), quote(outcomes), quote(inputs), outcome.run_id, outcome.run_key,
+                                str(Path(out_dir)), db_url)
+    timings["recordings_s"] = time.perf_counter() - t3
+    timings["total_s"] = time.perf_counter() - t0
+    result = pipeline.NetworkResult(outcome.run_id, outcome.run_key, outcome.created, len(mapped.sections),
+                                    len(outcomes), pipeline.top_hotspots(inputs), paths, timings,
+                                    pipeline.line_summary(inputs))
+    artifact_task(quote(result))
+    return result

@@ -1,0 +1,659 @@
+"""The network ranking pipeline as plain functions (no orchestrator inside).
+
+One run takes a network's two measurement files to a ranked, stored, replayable result, in
+fixed steps (the ``ModelChain`` pattern of pvlib):
+
+1. :func:`load_and_map` — validate and ingest both files and map every track's hotspots to
+   model sections (:func:`trackdeg.mapping.map_network`), plus a decimated stiffness profile
+   per track for the store and the recordings;
+2. :func:`evaluation_jobs` + :func:`evaluate_section` — one solve per section x traffic class
+   of the section's track. :func:`evaluate_section` is pure, with picklable inputs and
+   output: it is the unit a Prefect task maps over, a Dask worker runs, or a process pool
+   calls;
+3. :func:`assemble_store_inputs` — the store's input dataclasses (ranking happens in the store);
+4. :func:`build_recordings` — MCAP and Rerun files (:mod:`trackdeg.recordings`);
+5. :func:`evaluate_network` — all of it, sequenced, with parallel solves over local processes
+   or a Dask cluster; used by the CLI's ``--no-prefect``, the tests and the benchmarks. The
+   Prefect flow (:mod:`trackdeg.flows`) calls the same steps as tasks.
+
+Sections are built for the track's fastest traffic class (N1/N3 calibrated for the longest
+downstream wake, see :mod:`trackdeg.sections`); every other class of the track is evaluated on
+the same section at its own speed and wheel. The period is therefore at least as long as the
+slower classes need, which only costs solve time.
+
+Failure rules: the store is written in one transaction (:func:`trackdeg.store.write_run`),
+and recordings are written into a temporary folder next to ``out_dir`` and moved in only
+after the store write succeeded, so a run that fails leaves both as they were.
+
+Units: SI inside (m, m/s, N, J); the store's and recordings' field names carry their units
+(km/h, kN, MN/m) and every conversion is commented where it happens.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import shutil
+import tempfile
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from trackdeg.ingest import TrackOperations, TrafficClass
+from trackdeg.mapping import NetworkMap, map_network
+from trackdeg.model import SOLVER_VERSION, SolverSettings, solve
+from trackdeg.sections import (
+    DEFAULT_HALF_WINDOW,
+    DEFAULT_MERGE_GAP,
+    DEFAULT_THRESHOLD,
+    Section,
+)
+
+#: The pipeline's solver settings: one sleeper harmonic, validated within 0.5 % of nh = 8 on
+#: the indicators at ~20 ms per solve (``validation/``); histories on, for the recordings.
+PIPELINE_SOLVER_SETTINGS = SolverSettings(harmonics=1)
+
+#: Longest per-track stiffness profile handed to the store and the recordings [points]:
+#: longer ones keep each block's softest sleeper (as :func:`trackdeg.store.write.decimate_profile`).
+MAX_PROFILE_POINTS = 5000
+
+#: Hotspots shown in the console and the Prefect artifact.
+TOP_N = 10
+
+# 1 m/s = 3.6 km/h; 1 kN = 1e3 N; 1 MN/m = 1e6 N/m.
+_KMH_PER_M_S = 3.6
+_N_PER_KN = 1e3
+_N_PER_M_PER_MN_PER_M = 1e6
+
+
+# --------------------------------------------------------------------------------------
+# Step 1: ingest and map
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TrackProfileData:
+    """The (decimated) measured profile of one track, for the store and the recordings.
+
+    Attributes
+    ----------
+    line_id, track : str
+    step : int
+        Sleepers per kept point (1 = every sleeper); a block keeps its softest sleeper.
+    sleeper : tuple of int
+        Sleeper numbers as in the file.
+    chainage_m : tuple of float
+        [m].
+    stiffness_MN_per_m : tuple of float
+        Measured support stiffness [MN/m].
+    baseline_MN_per_m : tuple of float
+        Rolling-median baseline at the same sleepers [MN/m].
+    r : tuple of float
+        Stiffness ratio k / baseline [-].
+    sleeper_spacing_m : float
+        Design sleeper spacing of the track [m].
+    """
+
+    line_id: str
+    track: str
+    step: int
+    sleeper: tuple[int, ...]
+    chainage_m: tuple[float, ...]
+    stiffness_MN_per_m: tuple[float, ...]
+    baseline_MN_per_m: tuple[float, ...]
+    r: tuple[float, ...]
+    sleeper_spacing_m: float = 0.6
+
+
+@dataclass(frozen=True)
+class MappedNetwork:
+    """What :func:`load_and_map` found: the network map, per-track profiles and provenance.
+
+    Attributes
+    ----------
+    network : NetworkMap
+    profiles : dict
+        (line_id, track) -> :class:`TrackProfileData`.
+    input_hashes : dict
+        SHA-256 (hex) of the files' bytes, ``{"profile": ..., "operations": ...}``.
+    parameters : dict
+        The mapping parameters that change the result (part of the run key).
+    timings : dict
+        ``map_s`` (validation, ingest and sections) and ``profiles_s`` [s].
+    """
+
+    network: NetworkMap
+    profiles: dict[tuple[str, str], TrackProfileData]
+    input_hashes: dict[str, str]
+    parameters: dict[str, Any]
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def sections(self) -> list[Section]:
+        """The model sections (one per hotspot and direction of travel)."""
+        return self.network.sections
+
+
+def file_sha256(path: str | Path) -> str:
+    """SHA-256 (hex) of the bytes of ``path``, read in 1 MiB blocks."""
+    digest = hashlib.sha256()
+    with Path(path).open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _decimate_indices(stiffness: np.ndarray, max_points: int) -> tuple[int, np.ndarray]:
+    """``(step, indices)``: every index, or each block's softest when longer than ``max_points``."""
+    n = stiffness.size
+    step = max(1, -(-n // max_points))  # ceil(n / max_points)
+    if step == 1:
+        return 1, np.arange(n)
+    starts = np.arange(0, n, step)
+    idx = [a + int(np.argmin(stiffness[a:a + step])) for a in starts]
+    return step, np.asarray(idx, dtype=int)
+
+
+def track_profiles(profile_path: str | Path, operations: dict[tuple[str, str], TrackOperations], *,
+                   half_window: int = DEFAULT_HALF_WINDOW, threshold: float = DEFAULT_THRESHOLD,
+                   merge_gap: int = DEFAULT_MERGE_GAP,
+                   max_points: int = MAX_PROFILE_POINTS) -> dict[tuple[str, str], TrackProfileData]:
+    """The decimated stiffness, baseline and r profile of every track of a validated profile
+    file (a second streaming pass; :class:`NetworkMap` keeps summaries only)."""
+    from trackdeg.ingest import iter_profile
+    from trackdeg.sections import analyse_track
+
+    out: dict[tuple[str, str], TrackProfileData] = {}
+    for prof in iter_profile(profile_path, operations):
+        analysis = analyse_track(prof, half_window=half_window, threshold=threshold, merge_gap=merge_gap)
+        k = prof.ballast_stiffness
+        step, idx = _decimate_indices(k, max_points)
+        ops = operations.get(prof.key)
+        out[prof.key] = TrackProfileData(
+            line_id=prof.line_id, track=prof.track, step=step,
+            sleeper=tuple(int(s) for s in prof.sleeper[idx]),
+            chainage_m=tuple(float(x) for x in prof.chainage[idx]),
+            # N/m -> MN/m
+            stiffness_MN_per_m=tuple(float(x) / _N_PER_M_PER_MN_PER_M for x in k[idx]),
+            baseline_MN_per_m=tuple(float(x) / _N_PER_M_PER_MN_PER_M for x in analysis.baseline[idx]),
+            r=tuple(float(x) for x in analysis.r[idx]),
+            sleeper_spacing_m=ops.sleeper_spacing if ops is not None else 0.6,
+        )
+    return out
+
+
+def load_and_map(profile_path: str | Path, operations_path: str | Path, *, mode: str = "idealised",
+                 half_window: int = DEFAULT_HALF_WINDOW, threshold: float = DEFAULT_THRESHOLD,
+                 merge_gap: int = DEFAULT_MERGE_GAP, n1: int | None = None,
+                 n3: int | None = None) -> MappedNetwork:
+    """Step 1: validate, ingest and map both files to sections.
+
+    Raises :class:`~trackdeg.ingest_errors.InputError` (every problem with file, row and
+    column) before anything is computed or written.
+    """
+    t0 = time.perf_counter()
+    network = map_network(profile_path, operations_path, mode=mode, half_window=half_window,
+                          threshold=threshold, merge_gap=merge_gap, n1=n1, n3=n3)
+    t1 = time.perf_counter()
+    profiles = track_profiles(profile_path, network.operations, half_window=half_window,
+                              threshold=threshold, merge_gap=merge_gap)
+    t2 = time.perf_counter()
+    parameters = {"mode": mode, "half_window": half_window, "threshold": threshold,
+                  "merge_gap": merge_gap, "n1": n1, "n3": n3,
+                  "harmonics": PIPELINE_SOLVER_SETTINGS.harmonics,
+                  "tolerance": PIPELINE_SOLVER_SETTINGS.tolerance}
+    hashes = {"profile": file_sha256(profile_path), "operations": file_sha256(operations_path)}
+    return MappedNetwork(network, profiles, hashes, parameters,
+                         {"map_s": t1 - t0, "profiles_s": t2 - t1})
+
+
+# --------------------------------------------------------------------------------------
+# Step 2: evaluate
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class EvaluationOutcome:
+    """One section under one traffic class: the store's evaluation fields plus the histories
+    the recordings replay. Every sequence is in the direction of travel (index 0 = first
+    support of N1).
+
+    Attributes
+    ----------
+    section_key : str
+        :attr:`trackdeg.sections.Section.key` (= the store's hotspot key).
+    traffic : str
+    speed_kmh, unsprung_mass_kg, wheel_load_kN, axles_per_day : float
+        The traffic class [km/h, kg, kN, 1/d].
+    rms_J, mdd_J, rms_dd_J, dd_degraded_J, uniform_energy_J : float
+        Indicators of §3.3 in [1] (:class:`trackdeg.model.Result`) [J per axle passage].
+    mdd_index : int
+        Support i of the MDD: the largest |E_{i+1} - E_i| lies between supports i and i+1.
+    converged : bool
+    error_estimate : float
+        The solver's estimated relative error [-].
+    sleepers : tuple of int
+        Sleeper number of each support (the nominal N1/N3 supports of an idealised section
+        are numbered as the real sleepers at their position).
+    chainage_m : tuple of float
+        Chainage of each support [m].
+    energy_J : tuple of float
+        E_i [J].
+    dd_J : tuple of float
+        E_i - uniform_energy_J per support [J] (the store's per-support DD profile; the
+        solver's DD_i = E_{i+1} - E_i gives ``mdd_J``).
+    contact_force_time_s, contact_force_N : tuple of float
+        Contact force over one period [s, N] (negative = compression).
+    history_time_s : tuple of float
+        Time relative to the wheel passing the degraded support [s].
+    rail_displacement_m, sleeper_displacement_m : tuple of float
+        Rail and sleeper displacement at the softest degraded support [m], positive down.
+    degraded_index : int
+        Index of that support in the profile lists.
+    solve_s : float
+        Wall time of the solve [s].
+    """
+
+    section_key: str
+    traffic: str
+    speed_kmh: float
+    unsprung_mass_kg: float
+    wheel_load_kN: float
+    axles_per_day: float
+    rms_J: float
+    mdd_J: float
+    mdd_index: int
+    rms_dd_J: float
+    dd_degraded_J: float
+    uniform_energy_J: float
+    converged: bool
+    error_estimate: float
+    sleepers: tuple[int, ...]
+    chainage_m: tuple[float, ...]
+    energy_J: tuple[float, ...]
+    dd_J: tuple[float, ...]
+    contact_force_time_s: tuple[float, ...]
+    contact_force_N: tuple[float, ...]
+    history_time_s: tuple[float, ...]
+    rail_displacement_m: tuple[float, ...]
+    sleeper_displacement_m: tuple[float, ...]
+    degraded_index: int
+    solve_s: float = 0.0
+
+
+def section_positions(section: Section) -> tuple[tuple[int, ...], tuple[float, ...]]:
+    """Sleeper numbers and chainages [m] of the section's supports, in the direction of travel.
+
+    ``up``: support i sits at sleeper ``first_sleeper - n1 + i``; ``down``: at
+    ``last_sleeper + n1 - i``; chainage from the hotspot's end in the travel direction, one
+    design sleeper spacing per support.
+    """
+    h = section.hotspot
+    spacing = section.track.sleeper_spacing
+    n = section.track.n_supports
+    offsets = np.arange(n) - section.n1
+    if section.direction == "down":
+        sleepers = h.last_sleeper - offsets
+        chainage = h.chainage_end - offsets * spacing
+    else:
+        sleepers = h.first_sleeper + offsets
+        chainage = h.chainage + offsets * spacing
+    return tuple(int(s) for s in sleepers), tuple(round(float(c), 6) for c in chainage)
+
+
+def evaluate_section(section: Section, traffic: TrafficClass,
+                     settings: SolverSettings = PIPELINE_SOLVER_SETTINGS) -> EvaluationOutcome:
+    """Step 2, the unit of work: solve one section under one traffic class.
+
+    Pure: the inputs are frozen dataclasses, the output is picklable and depends on nothing
+    but the inputs (and :data:`trackdeg.model.SOLVER_VERSION`). Single-threaded BLAS is the
+    caller's business (``OPENBLAS_NUM_THREADS=1``).
+    """
+    t0 = time.perf_counter()
+    result = solve(section.track, traffic.wheel, traffic.speed, settings)
+    elapsed = time.perf_counter() - t0
+    sleepers, chainage = section_positions(section)
+    degraded = section.track.degraded
+    if degraded:
+        k = section.track.support_array("ballast_stiffness")
+        j = min(degraded, key=lambda i: (k[i], i))  # the softest degraded support
+    else:
+        j = 0
+    energy = np.asarray(result.energy, dtype=float)
+    dd_deg = result.dd_degraded if math.isfinite(result.dd_degraded) else 0.0
+    return EvaluationOutcome(
+        section_key=section.key,
+        traffic=traffic.name,
+        speed_kmh=traffic.speed * _KMH_PER_M_S,  # m/s -> km/h
+        unsprung_mass_kg=traffic.unsprung_mass,
+        wheel_load_kN=traffic.wheel_load / _N_PER_KN,  # N -> kN
+        axles_per_day=traffic.axles_per_day,
+        rms_J=float(result.rms),
+        mdd_J=float(result.mdd),
+        mdd_index=int(result.mdd_index),
+        rms_dd_J=float(result.rms_dd),
+        dd_degraded_J=float(dd_deg),
+        uniform_energy_J=float(result.uniform_energy),
+        converged=bool(result.converged),
+        error_estimate=float(result.error_estimate),
+        sleepers=sleepers,
+        chainage_m=chainage,
+        energy_J=tuple(float(e) for e in energy),
+        dd_J=tuple(float(e) for e in energy - result.uniform_energy),
+        contact_force_time_s=tuple(float(x) for x in result.contact_force_time),
+        contact_force_N=tuple(float(x) for x in result.contact_force),
+        history_time_s=tuple(float(x) for x in result.history_time),
+        rail_displacement_m=tuple(float(x) for x in np.asarray(result.rail_displacement)[j]),
+        sleeper_displacement_m=tuple(float(x) for x in np.asarray(result.sleeper_displacement)[j]),
+        degraded_index=int(j),
+        solve_s=elapsed,
+    )
+
+
+def evaluation_jobs(mapped: MappedNetwork) -> list[tuple[Section, TrafficClass]]:
+    """Every (section, traffic class) pair of the network: each section under every class
+    that runs on its track, in section order then the operations file's class order."""
+    jobs: list[tuple[Section, TrafficClass]] = []
+    for section in mapped.sections:
+        ops = mapped.network.operations.get((section.hotspot.line_id, section.hotspot.track))
+        for traffic in ops.traffic if ops is not None else ():
+            jobs.append((section, traffic))
+    return jobs
+
+
+def evaluation_cache_key(section: Section, traffic: TrafficClass,
+                         settings: SolverSettings = PIPELINE_SOLVER_SETTINGS) -> str:
+    """SHA-256 (hex) of everything a solve's result depends on: the section's key and model
+    content (rail, spacing, every support, degraded indices), the traffic class, the solver
+    version and settings. Dataclass ``repr`` of floats round-trips exactly, so equal content
+    gives an equal key in any process."""
+    payload = "\n".join([
+        section.key,
+        repr(section.track),
+        repr(traffic),
+        f"solver={SOLVER_VERSION}",
+        repr(settings),
+    ])
+    return hashlib.sha256(payload.encode("utf-8")).hexdigest()
+
+
+def _solve_job(job: tuple[Section, TrafficClass]) -> EvaluationOutcome:
+    return evaluate_section(job[0], job[1])
+
+
+def solve_all(jobs: Sequence[tuple[Section, TrafficClass]], *, n_jobs: int = 1,
+              dask_address: str | Any | None = None,
+              progress: Callable[[int], None] | None = None) -> list[EvaluationOutcome]:
+    """:func:`evaluate_section` of every job, in order: serially, over ``n_jobs`` local
+    processes (:func:`trackdeg.sweep.parallel_map`), or on the Dask cluster at
+    ``dask_address`` (an address string or a ``distributed.Client``/cluster)."""
+    if dask_address is not None:
+        return _solve_on_dask(jobs, dask_address, progress)
+    from trackdeg.sweep import parallel_map
+
+    return parallel_map(_solve_job, list(jobs), n_jobs, progress)
+
+
+def _solve_on_dask(jobs: Sequence[tuple[Section, TrafficClass]], address: str | Any,
+                   progress: Callable[[int], None] | None) -> list[EvaluationOutcome]:
+    from distributed import Client, as_completed
+
+    own = not isinstance(address, Client)
+    client = Client(address) if own else address
+    try:
+        futures = client.map(_solve_job, list(jobs), pure=False)
+        index = {f.key: i for i, f in enumerate(futures)}
+        out: list[EvaluationOutcome | None] = [None] * len(futures)
+        for fut in as_completed(futures):
+            out[index[fut.key]] = fut.result()
+            if progress:
+                progress(1)
+        return [o for o in out if o is not None]
+    finally:
+        if own:
+            client.close()
+
+
+# --------------------------------------------------------------------------------------
+# Step 3: store inputs
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class StoreInputs:
+    """The arguments of :func:`trackdeg.store.write_run` (besides the URL)."""
+
+    run: Any
+    tracks: list[Any]
+    hotspots: list[Any]
+    evaluations: list[Any]
+
+
+def assemble_store_inputs(mapped: MappedNetwork, outcomes: Iterable[EvaluationOutcome], *,
+                          started_at: datetime | None = None, timings: dict[str, float] | None = None,
+                          label: str | None = None) -> StoreInputs:
+    """Step 3: the store's :class:`~trackdeg.store.RunInput`, track, hotspot and evaluation
+    inputs. The run key depends on the files' hashes, the parameters and the solver version."""
+    from trackdeg.store import EvaluationInput, HotspotInput, RunInput, TrackSummaryInput
+
+    run = RunInput(input_hashes=mapped.input_hashes, parameters=mapped.parameters,
+                   solver_version=SOLVER_VERSION, started_at=started_at,
+                   finished_at=datetime.now(UTC), timings=timings or {}, label=label)
+    tracks = []
+    for summary in mapped.network.summaries:
+        d = summary.to_dict()
+        prof = mapped.profiles.get((summary.line_id, summary.track))
+        tracks.append(TrackSummaryInput(
+            line_id=d["line_id"], track=d["track"], length_m=d["length_m"], n_sleepers=d["n_sleepers"],
+            stiffness_mean_MN_per_m=d["stiffness_mean_MN_per_m"], stiffness_cov=d["stiffness_cov"],
+            share_degraded=d["share_degraded"],
+            profile_chainage_m=prof.chainage_m if prof else (),
+            profile_stiffness_MN_per_m=prof.stiffness_MN_per_m if prof else ()))
+    hotspots = []
+    for s in mapped.sections:
+        h = s.hotspot
+        hotspots.append(HotspotInput(
+            key=s.key, line_id=h.line_id, track=h.track, first_sleeper=h.first_sleeper,
+            last_sleeper=h.last_sleeper, chainage_m=h.chainage, n1=s.n1, n2=h.n_degraded, n3=s.n3,
+            r_values=h.r, baseline_stiffness_MN_per_m=h.baseline / _N_PER_M_PER_MN_PER_M,  # N/m -> MN/m
+            direction=s.direction))  # type: ignore[arg-type]
+    evaluations = [EvaluationInput(
+        hotspot=o.section_key, traffic=o.traffic, speed_kmh=o.speed_kmh, unsprung_mass_kg=o.unsprung_mass_kg,
+        wheel_load_kN=o.wheel_load_kN, axles_per_day=o.axles_per_day, rms_J=o.rms_J, mdd_J=o.mdd_J,
+        mdd_index=o.mdd_index, rms_dd_J=o.rms_dd_J, dd_degraded_J=o.dd_degraded_J,
+        uniform_energy_J=o.uniform_energy_J, converged=o.converged,
+        achieved_tolerance=o.error_estimate if math.isfinite(o.error_estimate) else 0.0,
+        sleepers=o.sleepers, chainage_m=o.chainage_m, energy_J=o.energy_J, dd_J=o.dd_J)
+        for o in outcomes]
+    return StoreInputs(run, tracks, hotspots, evaluations)
+
+
+def write_store(url: str | None, inputs: StoreInputs) -> Any:
+    """Write one run (atomic, idempotent by run key); returns :class:`~trackdeg.store.RunOutcome`."""
+    from trackdeg.settings import resolve_db_url
+    from trackdeg.store import write_run
+
+    return write_run(resolve_db_url(url), inputs.run, inputs.tracks, inputs.hotspots, inputs.evaluations)
+
+
+# --------------------------------------------------------------------------------------
+# Step 4: recordings
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RecordingPaths:
+    """Where a run's recordings are (after :func:`publish_recordings`)."""
+
+    mcap: Path
+    rrd: Path
+
+
+def store_hotspot_ids(url: str | None, run_id: int) -> dict[str, int]:
+    """Hotspot key -> the store's hotspot id, for run ``run_id`` (names the recordings' channels)."""
+    from trackdeg.settings import resolve_db_url
+    from trackdeg.store import hotspots
+
+    frame = hotspots(resolve_db_url(url), run=run_id)
+    return {str(k): int(i) for k, i in zip(frame["hotspot_key"], frame["hotspot_id"], strict=True)}
+
+
+def build_recordings(mapped: MappedNetwork, outcomes: Sequence[EvaluationOutcome], store_inputs: StoreInputs,
+                     run_id: int, run_key: str, staging_dir: str | Path,
+                     hotspot_ids: dict[str, int] | None = None) -> RecordingPaths:
+    """Step 4: write ``run-<id>.mcap`` and ``run-<id>.rrd`` (:mod:`trackdeg.recordings`) into
+    ``staging_dir`` (a temporary folder; :func:`publish_recordings` moves them to the output
+    folder). ``hotspot_ids``: key -> store id (:func:`store_hotspot_ids`), so the channels
+    ``/hotspot/<id>/...`` carry the store's ids."""
+    from trackdeg import recordings as rec
+
+    summary, tracks, evaluations = rec.from_pipeline(mapped, outcomes, store_inputs, run_id=run_id,
+                                                     run_key=run_key, hotspot_ids=hotspot_ids)
+    mcap, rrd = rec.recording_paths(staging_dir, run_id)
+    rec.write_mcap(mcap, summary, tracks, evaluations)
+    rec.write_rrd(rrd, summary, tracks, evaluations)
+    return RecordingPaths(mcap, rrd)
+
+
+def staging_dir_for(out_dir: str | Path) -> Path:
+    """A new, empty temporary folder beside ``out_dir`` (same file system, so moving is a
+    rename); ``out_dir`` itself is not created or touched."""
+    out = Path(out_dir).resolve()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    return Path(tempfile.mkdtemp(prefix=f".{out.name}.staging-", dir=out.parent))
+
+
+def publish_recordings(paths: RecordingPaths, out_dir: str | Path) -> RecordingPaths:
+    """Move the staged recordings into ``out_dir`` (created if needed; ``Path.replace`` per
+    file, a rename on the same file system) and remove the staging folder."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    moved = []
+    for p in (paths.mcap, paths.rrd):
+        target = out / p.name
+        p.replace(target)
+        moved.append(target)
+    shutil.rmtree(paths.mcap.parent, ignore_errors=True)
+    return RecordingPaths(moved[0], moved[1])
+
+
+# --------------------------------------------------------------------------------------
+# Step 5: everything
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class NetworkResult:
+    """The result of one run.
+
+    Attributes
+    ----------
+    run_id : int
+    run_key : str
+    created : bool
+        False if the store already held this run (same inputs, parameters, solver version).
+    n_sections, n_evaluations : int
+    ranking : list of dict
+        The top hotspots (store ranking columns: rank, hotspot, line_id, track, score_J_per_year, ...).
+    recordings : RecordingPaths or None
+    timings : dict
+        Seconds per step: ``map_s``, ``profiles_s``, ``solve_s``, ``store_s``, ``recordings_s``, ``total_s``.
+    line_summary : list of dict
+        Per line: tracks, length, hotspots, summed score [J/yr].
+    """
+
+    run_id: int
+    run_key: str
+    created: bool
+    n_sections: int
+    n_evaluations: int
+    ranking: list[dict[str, Any]]
+    recordings: RecordingPaths | None
+    timings: dict[str, float]
+    line_summary: list[dict[str, Any]] = field(default_factory=list)
+
+
+def top_hotspots(store_inputs: StoreInputs, top: int = TOP_N) -> list[dict[str, Any]]:
+    """The ``top`` highest-ranked hotspots as the store ranks them (:func:`trackdeg.store.write.rank`)."""
+    from trackdeg.store.write import rank
+
+    by_key = {h.key: h for h in store_inputs.hotspots}
+    rows = []
+    for s in rank(store_inputs.hotspots, store_inputs.evaluations)[:top]:
+        h = by_key[s.hotspot]
+        rows.append({"rank": s.rank, "hotspot": s.hotspot, "line_id": s.line_id, "track": s.track,
+                     "direction": h.direction, "chainage_m": h.chainage_m, "first_sleeper": h.first_sleeper,
+                     "last_sleeper": h.last_sleeper, "n_degraded": h.n2, "min_r": h.min_r,
+                     "worst_traffic": s.worst_traffic, "worst_mdd_J": s.worst_mdd_J,
+                     "score_J_per_year": s.score_J_per_year})
+    return rows
+
+
+def line_summary(store_inputs: StoreInputs) -> list[dict[str, Any]]:
+    """Per line: number of tracks, length [km], hotspot sections and summed score [J/yr]."""
+    from trackdeg.store.write import rank
+
+    lines: dict[str, dict[str, Any]] = {}
+    for t in store_inputs.tracks:
+        row = lines.setdefault(t.line_id, {"line_id": t.line_id, "tracks": 0, "length_km": 0.0,
+                                           "hotspots": 0, "score_J_per_year": 0.0})
+        row["tracks"] += 1
+        row["length_km"] += t.length_m / 1e3  # m -> km
+    for s in rank(store_inputs.hotspots, store_inputs.evaluations):
+        lines[s.line_id]["hotspots"] += 1
+        lines[s.line_id]["score_J_per_year"] += s.score_J_per_year
+    return sorted(lines.values(), key=lambda r: r["line_id"])
+
+
+def evaluate_network(profile: str | Path, operations: str | Path, db_url: str | None = None,
+                     out_dir: str | Path = "out", *, jobs: int = 1, dask_address: str | Any | None = None,
+                     recordings: bool = True, progress: Callable[[int], None] | None = None,
+                     on_total: Callable[[int], None] | None = None, label: str | None = None,
+                     **mapping: Any) -> NetworkResult:
+    """The whole run without an orchestrator: map, solve (``jobs`` local processes or the Dask
+    cluster at ``dask_address``), store, record.
+
+    Parameters
+    ----------
+    profile, operations : path
+        The measurement files (``docs/INPUT.md``).
+    db_url : str, optional
+        Store URL; default :func:`trackdeg.settings.resolve_db_url`.
+    out_dir : path
+        Folder for ``run-<id>.mcap`` / ``.rrd``.
+    jobs : int
+        Local solver processes.
+    dask_address : str or distributed.Client, optional
+        Solve on this Dask cluster instead.
+    recordings : bool
+        Write the MCAP and Rerun files.
+    progress, on_total : callable, optional
+        ``progress(n_done_now)`` after each solve; ``on_total(n)`` once the count is known.
+    label : str, optional
+        Free text stored with the run.
+    **mapping
+        ``mode``, ``half_window``, ``threshold``, ``merge_gap``, ``n1``, ``n3`` of
+        :func:`load_and_map` (anything else is a TypeError there).
+    """
+    started = datetime.now(UTC)
+    t0 = time.perf_counter()
+    mapped = load_and_map(profile, operations, **mapping)
+    jobs_list = evaluation_jobs(mapped)
+    if on_total:
+        on_total(len(jobs_list))
+    t1 = time.perf_counter()
+    outcomes = solve_all(jobs_list, n_jobs=jobs, dask_address=dask_address, progress=progress)
+    t2 = time.perf_counter()
+    timings = {**mapped.timings, "solve_s": t2 - t1}
+    inputs = assemble_store_inputs(mapped, outcomes, started_at=started, timings=timings, label=label)
+    outcome = write_store(db_url, inputs)
+    t3 = time.perf_counter()
+    timings["store_s"] = t3 - t2
+    paths = None
+    if recordings:
+        staging = staging_dir_for(out_dir)
+        try:
+            ids = store_hotspot_ids(db_url, outcome.run_id)
+            staged = build_recordings(mapped, outcomes, inputs, outcome.run_id, outcome.run_key, staging, ids)
+            paths = publish_recordings(staged, out_dir)
+        finally:
+            shutil.rmtree(staging, ignore_errors=True)
+    timings["recordings_s"] = time.perf_counter() - t3
+    timings["total_s"] = time.perf_counter() - t0
+    return NetworkResult(outcome.run_id, outcome.run_key, outcome.created, len(mapped.sections),
+                         len(outcomes), top_hotspots(inputs), paths, timings, line_summary(inputs))
