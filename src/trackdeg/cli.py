@@ -40,3 +40,4 @@ from trackdeg import cli_ingest  # noqa: E402,F401
 from trackdeg import cli_store  # noqa: E402,F401
 from trackdeg import cli_study  # noqa: E402,F401
 from trackdeg import cli_replay  # noqa: E402,F401
+from trackdeg import cli_run  # noqa: E402,F401
