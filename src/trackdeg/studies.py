@@ -1246,6 +1246,8 @@ def _plot_parameters(t: Tables, folder: Path) -> list[Path]:
 
 
 def _fmt_value(name: str, value: str) -> str:
+    if name == "rail_profile":  # "54E1" would parse as the float 540
+        return str(value)
     try:
         x = float(value)
     except ValueError:
