@@ -213,7 +213,7 @@ def rank_network(profile: str, operations: str, db_url: str | None = None, out_d
         Folder for ``run-<id>.mcap`` / ``run-<id>.rrd``.
     dask_address : str, optional
         Scheduler address (``tcp://host:8786``): run the solves through prefect-dask's
-        ``DaskTaskRunner`` there.
+        ``DaskTaskRunner`` there; default ``TRACKDEG_DASK_ADDRESS``, else the local runner.
     mode : {"idealised", "measured"}
         Section model (:mod:`trackdeg.sections`).
     recordings : bool
@@ -221,7 +221,10 @@ def rank_network(profile: str, operations: str, db_url: str | None = None, out_d
     label : str, optional
         Free text stored with the run.
     """
+    from trackdeg.settings import get_settings
+
     logger = get_run_logger()
+    dask_address = dask_address or get_settings().dask_address
     started = datetime.now(UTC)
     t0 = time.perf_counter()
     mapped = ingest_task(profile, operations, {"mode": mode})

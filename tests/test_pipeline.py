@@ -1,0 +1,163 @@
+"""The pipeline without an orchestrator (:mod:`trackdeg.pipeline`): ranking, store and
+recordings agree, caching keys are content keys, failures leave store and output alone, and a
+Dask cluster gives the same ranking as local processes."""
+
+from __future__ import annotations
+
+import json
+import pickle
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from trackdeg import pipeline
+from trackdeg.cli import app
+from trackdeg.store import hotspots, runs
+from trackdeg.synthetic import write_network
+
+# km and seed of the small synthetic network: 4 tracks, 4 sections, 10 evaluations (~1 s of solves)
+SMALL_KM, SMALL_SEED = 1.0, 1
+
+
+@pytest.fixture(scope="module")
+def network(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    return write_network(tmp_path_factory.mktemp("net"), SMALL_KM, SMALL_SEED)
+
+
+@pytest.fixture(scope="module")
+def local_run(network: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> tuple[str, Path, object]:
+    """One uninterrupted run into a fresh SQLite store (reference for the other tests)."""
+    base = tmp_path_factory.mktemp("local")
+    url = f"sqlite:///{base / 'store.db'}"
+    result = pipeline.evaluate_network(network["profile"], network["operations"], url, base / "out", jobs=1)
+    return url, base / "out", result
+
+
+def ranking_of(url: str) -> list[tuple[str, int, float]]:
+    """(hotspot key, rank, score) of the latest run, in rank order."""
+    frame = hotspots(url)
+    return list(zip(frame["hotspot_key"], frame["rank"].astype(int), frame["score_J_per_year"], strict=True))
+
+
+def test_every_section_and_class_is_evaluated_and_ranked(network: dict[str, Path],
+                                                         local_run: tuple[str, Path, object]) -> None:
+    url, _, result = local_run
+    mapped = pipeline.load_and_map(network["profile"], network["operations"])
+    jobs = pipeline.evaluation_jobs(mapped)
+    assert result.n_evaluations == len(jobs) == 10
+    assert result.n_sections == len(mapped.sections) == 4
+    frame = hotspots(url)
+    assert sorted(frame["hotspot_key"]) == sorted(s.key for s in mapped.sections)
+    assert list(frame["rank"]) == list(range(1, len(frame) + 1))
+    assert [r["hotspot"] for r in result.ranking] == list(frame["hotspot_key"])
+    np.testing.assert_allclose([r["score_J_per_year"] for r in result.ranking], frame["score_J_per_year"], rtol=1e-12)
+    assert runs(url)["n_evaluations"].tolist() == [10]
+
+
+def test_hotspots_json_matches_the_run(local_run: tuple[str, Path, object]) -> None:
+    url, _, result = local_run
+    out = CliRunner().invoke(app, ["hotspots", "--db", url, "--json"])
+    assert out.exit_code == 0, out.output
+    records = json.loads(out.stdout)
+    assert [r["hotspot_key"] for r in records] == [r["hotspot"] for r in result.ranking]
+    for rec, mine in zip(records, result.ranking, strict=True):
+        assert rec["score_J_per_year"] == pytest.approx(mine["score_J_per_year"], rel=1e-12)
+        assert rec["worst_traffic"] == mine["worst_traffic"]
+
+
+def test_recordings_are_written_and_match_the_store(local_run: tuple[str, Path, object]) -> None:
+    from trackdeg.recordings import read_mcap
+
+    url, out_dir, result = local_run
+    assert result.recordings is not None
+    assert result.recordings.mcap == out_dir / f"run-{result.run_id}.mcap"
+    assert result.recordings.rrd.is_file()
+    assert sorted(p.name for p in out_dir.iterdir()) == [f"run-{result.run_id}.mcap", f"run-{result.run_id}.rrd"]
+    assert not list(out_dir.parent.glob(".out.staging-*")), "the staging folder is removed"
+    messages = read_mcap(result.recordings.mcap)
+    summary = messages["/run/summary"][0]
+    assert summary["run_id"] == result.run_id
+    frame = hotspots(url)
+    ids = dict(zip(frame["hotspot_key"], frame["hotspot_id"], strict=True))
+    # one dissipation channel per store hotspot id, with the store's MDD values
+    from trackdeg.store import evaluations
+
+    ev = evaluations(url)
+    for key, hid in ids.items():
+        msgs = messages[f"/hotspot/{hid}/dissipation"]
+        stored = ev[ev["hotspot_key"] == key].set_index("traffic")["mdd_J"]
+        assert {m["traffic"]: m["mdd_J"] for m in msgs} == pytest.approx(stored.to_dict(), rel=1e-12)
+
+
+def test_evaluate_section_is_pure_and_picklable(network: dict[str, Path]) -> None:
+    mapped = pipeline.load_and_map(network["profile"], network["operations"])
+    section, traffic = pipeline.evaluation_jobs(mapped)[0]
+    a = pipeline.evaluate_section(section, traffic)
+    b = pickle.loads(pickle.dumps(pipeline.evaluate_section(*pickle.loads(pickle.dumps((section, traffic))))))
+    assert replace(a, solve_s=0.0) == replace(b, solve_s=0.0)
+    n = section.track.n_supports
+    assert len(a.energy_J) == len(a.dd_J) == len(a.sleepers) == len(a.chainage_m) == n
+    # DD per support is E_i - E_uniform (the store's profile), MDD the solver's max |E_{i+1} - E_i|
+    np.testing.assert_allclose(np.asarray(a.energy_J) - a.uniform_energy_J, a.dd_J, rtol=0, atol=1e-15)
+    assert a.mdd_J == pytest.approx(np.max(np.abs(np.diff(a.energy_J))), rel=1e-12)
+    # the degraded supports sit at their own sleeper numbers
+    h = section.hotspot
+    degraded = [a.sleepers[i] for i in section.track.degraded]
+    assert sorted(degraded) == list(range(h.first_sleeper, h.last_sleeper + 1))
+
+
+def test_cache_key_is_a_content_key(network: dict[str, Path]) -> None:
+    mapped = pipeline.load_and_map(network["profile"], network["operations"])
+    jobs = pipeline.evaluation_jobs(mapped)
+    keys = [pipeline.evaluation_cache_key(s, t) for s, t in jobs]
+    assert len(set(keys)) == len(keys)
+    again = pipeline.load_and_map(network["profile"], network["operations"])
+    assert keys == [pipeline.evaluation_cache_key(s, t) for s, t in pipeline.evaluation_jobs(again)]
+    s, t = jobs[0]
+    assert pipeline.evaluation_cache_key(s, replace(t, speed=t.speed * 1.01)) != keys[0]
+    assert pipeline.evaluation_cache_key(s, t, replace(pipeline.PIPELINE_SOLVER_SETTINGS, harmonics=2)) != keys[0]
+
+
+def test_bad_input_leaves_store_and_output_untouched(network: dict[str, Path], tmp_path: Path) -> None:
+    from trackdeg.ingest_errors import InputError
+
+    url = f"sqlite:///{tmp_path / 'store.db'}"
+    pipeline.evaluate_network(network["profile"], network["operations"], url, tmp_path / "out", recordings=False)
+    bad = tmp_path / "bad.csv"
+    lines = Path(network["profile"]).read_text().splitlines()
+    bad.write_text("\n".join([*lines[:50], "L001,1,notanumber,1.0,-3", *lines[50:]]) + "\n")
+    before = (tmp_path / "store.db").read_bytes()
+    with pytest.raises(InputError, match="row 51"):
+        pipeline.evaluate_network(bad, network["operations"], url, tmp_path / "out")
+    assert (tmp_path / "store.db").read_bytes() == before
+    assert not (tmp_path / "out").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.csv", "store.db"]
+
+
+def test_a_failing_store_write_leaves_no_recordings(network: dict[str, Path], tmp_path: Path) -> None:
+    from trackdeg.store.errors import StoreError
+
+    unwritable = "sqlite:///" + str(tmp_path / "no" / "such" / "folder.db")
+    with pytest.raises(StoreError):
+        pipeline.evaluate_network(network["profile"], network["operations"], unwritable, tmp_path / "out")
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+@pytest.mark.slow
+def test_dask_cluster_gives_the_same_ranking(network: dict[str, Path], local_run: tuple[str, Path, object],
+                                             tmp_path: Path) -> None:
+    """Two Dask worker processes (one thread each) solve what one local process solved."""
+    from distributed import Client, LocalCluster
+
+    url, _, reference = local_run
+    dask_url = f"sqlite:///{tmp_path / 'dask.db'}"
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+            Client(cluster) as client:
+        result = pipeline.evaluate_network(network["profile"], network["operations"], dask_url, tmp_path / "out",
+                                           dask_address=client, recordings=False)
+        assert len(client.scheduler_info()["workers"]) == 2
+    assert result.run_key == reference.run_key
+    assert ranking_of(dask_url) == ranking_of(url)
