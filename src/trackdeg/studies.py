@@ -430,7 +430,9 @@ def _linearity(speeds: np.ndarray, values: np.ndarray) -> dict[str, float]:
 
 def convergence(res: str | Resolution = "full", *, jobs: int = 1, show_progress: bool = True) -> Tables:
     """Fig. 3 of [1]: E_i along the supports at 300 km/h, r = 0.25, nominal track, for
-    increasing N1/N3 (nh = 1) and increasing nh (N1 = 7, N3 = 35), with the uniform track.
+    increasing N1/N3 (nh = 1) and increasing nh (N1 = 7, N3 = 35), with the uniform track;
+    the automatically chosen settings (calibrated N1/N3, the solver's automatic nh) are
+    added as variants of their own.
 
     Tables
     ------
@@ -445,15 +447,29 @@ def convergence(res: str | Resolution = "full", *, jobs: int = 1, show_progress:
 
     r = resolution(res)
     speed = 300.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        c1, c3 = calibrate_section_lengths(NOMINAL_RAIL, NOMINAL_SUPPORT, (0.25,), Wheel(), speed * KMH,
+                                           sleeper_spacing=NOMINAL_SLEEPER_SPACING)
+        auto = solve(hotspot_track(NOMINAL_RAIL, NOMINAL_SUPPORT, (0.25,), N1, N3), Wheel(), speed * KMH,
+                     SolverSettings(histories=False))
+    auto_nh = int(auto.settings["sleeper_harmonics"])
+    lengths = [(n1, n3, "") for n1, n3 in r.convergence_lengths]
+    if (c1, c3) not in r.convergence_lengths:
+        lengths.append((c1, c3, " (calibrated)"))
+    harmonics = [(nh, "") for nh in r.convergence_harmonics]
+    if auto_nh not in r.convergence_harmonics:
+        harmonics.append((auto_nh, " (automatic)"))
     cases = [
         Case(speed, n1=n1, n3=n3, harmonics=1, keep_energy=True, extend=False,
-             labels=(("variant", f"N1={n1}, N3={n3}, nh=1"), ("family", "lengths"), ("n1", n1), ("n3", n3), ("nh", 1)))
-        for n1, n3 in r.convergence_lengths
+             labels=(("variant", f"N1={n1}, N3={n3}, nh=1{tag}"), ("family", "lengths"), ("n1", n1), ("n3", n3),
+                     ("nh", 1)))
+        for n1, n3, tag in lengths
     ] + [
         Case(speed, harmonics=nh, keep_energy=True, extend=False,
-             labels=(("variant", f"N1={N1}, N3={N3}, nh={nh}"), ("family", "harmonics"), ("n1", N1), ("n3", N3),
-                     ("nh", nh)))
-        for nh in r.convergence_harmonics
+             labels=(("variant", f"N1={N1}, N3={N3}, nh={nh}{tag}"), ("family", "harmonics"), ("n1", N1),
+                     ("n3", N3), ("nh", nh)))
+        for nh, tag in harmonics
     ]
     variants = run_cases(cases, jobs=jobs, description="convergence", show_progress=show_progress)
     rows = []
@@ -472,15 +488,9 @@ def convergence(res: str | Resolution = "full", *, jobs: int = 1, show_progress:
         common = mine.index.intersection(ref.index)
         changes.append(float(np.max(np.abs(mine[common] - ref[common])) / v["uniform_energy_J"]))
     variants = variants.drop(columns="energy_J").assign(max_change=changes)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        c1, c3 = calibrate_section_lengths(NOMINAL_RAIL, NOMINAL_SUPPORT, (0.25,), Wheel(), speed * KMH,
-                                           sleeper_spacing=NOMINAL_SLEEPER_SPACING)
-        auto = solve(hotspot_track(NOMINAL_RAIL, NOMINAL_SUPPORT, (0.25,), N1, N3), Wheel(), speed * KMH,
-                     SolverSettings(histories=False))
     chosen = pd.DataFrame([
         {"setting": "calibrated_n1", "value": c1}, {"setting": "calibrated_n3", "value": c3},
-        {"setting": "auto_nh", "value": auto.settings["sleeper_harmonics"]},
+        {"setting": "auto_nh", "value": auto_nh},
         {"setting": "study_n1", "value": N1}, {"setting": "study_n3", "value": N3},
         {"setting": "study_nh", "value": HARMONICS},
     ])
@@ -1107,7 +1117,9 @@ def _plot_convergence(t: Tables, folder: Path) -> list[Path]:
     for a, fam in zip(ax, ("lengths", "harmonics"), strict=True):
         for var, g in e[e["family"] == fam].groupby("variant", sort=False):
             study = g["n1"].iloc[0] == N1 and g["n3"].iloc[0] == N3 and g["nh"].iloc[0] == HARMONICS
-            a.plot(g["offset"], g["energy_J"], "o-" if study else ".-", ms=4 if study else 3, lw=2 if study else 1,
+            chosen = "(calibrated)" in var or "(automatic)" in var
+            style = "o-" if study else ("s--" if chosen else ".-")
+            a.plot(g["offset"], g["energy_J"], style, ms=4 if study or chosen else 3, lw=2 if study else 1,
                    label=f"{var}{'  (studies)' if study else ''}")
         a.axhline(e["uniform_energy_J"].iloc[0], color="k", ls="--", lw=1, label="uniform track")
         a.axvline(0, color="grey", lw=0.5)
@@ -1410,8 +1422,8 @@ def write_study(
         f"# {name}: {s.title}",
         "",
         f"Resolution `{resolution_name}`, {n_solves} solves in {elapsed_s:.0f} s with {jobs} job(s). "
-        f"Settings: nh = {HARMONICS}, N1 = {N1}, N3 = {N3} (fixed; the end criterion of §3.2 is in "
-        f"`end_deviation`), constant damping ratio unless stated.",
+        f"Settings: nh = {HARMONICS}, N1 = {N1}, N3 = {N3} (N_e = {N1 + 1 + N3} supports; N3 lengthened where "
+        f"the §3.2 end criterion fails: `end_deviation`, `n3_period`), constant damping ratio unless stated.",
         "",
         "## Key numbers",
         "",
