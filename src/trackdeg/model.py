@@ -644,10 +644,44 @@ class _Pass:
     quad_converged: bool
     nt: int
     rail_spectrum: np.ndarray  # (K, N) w_b(x_i, omega) at the energy rule's nodes [m s]
+    uniform_energy: float | None  # E of the reference support's uniform track [J], if computed
 
 
-def _solve_fixed(track: Track, wheel: Wheel, speed: float, nh: int, settings: SolverSettings) -> _Pass:
-    """One solution at a fixed harmonic count nh."""
+def _contact_force(theta0: np.ndarray, n: np.ndarray, wheel: Wheel, speed: float, Omega: float) -> np.ndarray:
+    """Contact-force harmonics F_m [N] from theta(0) over the harmonics ``n`` (Eqs. 36-40):
+    H f = (Q/v) theta*, h_mn = theta_mn(0)/v + delta_mn (1/k_H - 1/(m_w (m Omega)^2)), F_0 = -Q."""
+    Q = wheel.static_load
+    nz = n != 0
+    m_nz = n[nz].astype(float)
+    H = theta0[np.ix_(nz, nz)] / speed
+    H[np.diag_indices_from(H)] += 1.0 / wheel.contact_stiffness - 1.0 / (wheel.unsprung_mass * (m_nz * Omega) ** 2)
+    F = np.empty(n.size, dtype=complex)
+    zero = int(np.flatnonzero(~nz)[0])
+    F[nz] = np.linalg.solve(H, (Q / speed) * theta0[nz, zero])
+    F[~nz] = -Q
+    return F
+
+
+def _uniform_class(prep: dict[str, np.ndarray], b0: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """y, diagonal and g D of residue class 0 (the harmonics n = 0 mod N), which alone carry
+    the uniform track of the reference support: (K, b0), (K, b0), (K,)."""
+    return prep["y"][:, 0, :b0], prep["diag"][:, 0, :b0], prep["gD"][:, 0]
+
+
+def _apply_class(y: np.ndarray, diag: np.ndarray, gD: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Theta_u f within one class (Sherman-Morrison form of :class:`_StructuredKernel`)."""
+    yf = y @ f
+    return diag * f[None, :] - gD[:, None] * y * (yf[:, None] - y * f[None, :])
+
+
+def _solve_fixed(
+    track: Track, wheel: Wheel, speed: float, nh: int, settings: SolverSettings, with_uniform: bool = False
+) -> _Pass:
+    """One solution at a fixed harmonic count nh.
+
+    With ``with_uniform`` (structured method, N > 1) the uniform track of the reference
+    support is solved on the same nodes at almost no cost: only residue class 0 of the
+    reference part is excited by it, and that class is the one-support model."""
     N = track.n_supports
     nt = harmonic_count(N, nh)
     kern = _kernel(track, nt, speed, settings.method)
@@ -677,15 +711,18 @@ def _solve_fixed(track: Track, wheel: Wheel, speed: float, nh: int, settings: So
     theta0 = (A + np.conj(A[::-1, ::-1])) / (2.0 * np.pi)
 
     # --- contact force harmonics, Eqs. 36-40
-    Q = wheel.static_load
-    nz = n != 0
-    m_nz = n[nz].astype(float)
-    H = theta0[np.ix_(nz, nz)] / speed
-    H[np.diag_indices_from(H)] += 1.0 / wheel.contact_stiffness - 1.0 / (wheel.unsprung_mass * (m_nz * Omega) ** 2)
-    f = np.linalg.solve(H, (Q / speed) * theta0[nz, nt])
-    F = np.empty(M, dtype=complex)
-    F[nz] = f
-    F[nt] = -Q
+    F = _contact_force(theta0, n, wheel, speed, Omega)
+    uni = with_uniform and isinstance(kern, _StructuredKernel) and N > 1
+    if uni:
+        lay = kern.lay
+        b0 = int(lay.mask[0].sum())
+        pos0 = lay.members[0][:b0]  # harmonics n = 0 mod N, ascending
+        y0, d0, gD0 = _uniform_class(prep1, b0)
+        A0 = -np.einsum("k,ka,kb->ab", q1.weight * gD0, y0, y0)
+        A0[np.diag_indices(b0)] = q1.weight @ d0
+        theta_u = (A0 + np.conj(A0[::-1, ::-1])) / (2.0 * np.pi)
+        F_u = _contact_force(theta_u, n[pos0], wheel, speed, Omega)
+        ref = kern.ref_arrays
 
     # --- pass 2: E_i = (c_b,i / pi) int_0^inf |v_s,i|^2 d omega  (Eq. 41-42, Parseval)
     pk, pc, ms, bk, bc = kern.arrays
@@ -699,11 +736,19 @@ def _solve_fixed(track: Track, wheel: Wheel, speed: float, nh: int, settings: So
         spectra.append({"omega": om, "wb": wb})
         T = sleeper_transfer(pk, pc, ms, bk, bc, om[:, None])
         vs = 1j * om[:, None] * T * wb
-        return (np.abs(vs) ** 2) * (bc / np.pi)[None, :]
+        out = (np.abs(vs) ** 2) * (bc / np.pi)[None, :]
+        if uni:
+            # the uniform track: every support sees -(1/v) sum_{m in class 0} (Theta_u F_u)_m
+            wb_u = -_apply_class(*_uniform_class(prep, b0), F_u).sum(axis=1) / speed
+            vs_u = 1j * om * sleeper_transfer(*ref, om) * wb_u
+            out = np.concatenate([out, ((np.abs(vs_u) ** 2) * (ref[4] / np.pi))[:, None]], axis=1)
+        return out
 
     energy, q2, ok2 = quad.adaptive(f_energy, q1.panels, fmap, rtol, per_component=True)
+    energy = np.real(energy)
+    e_uni = float(energy[N]) if uni else None
     wb_final = _select_prepared(spectra, q2.omega)["wb"]
-    return _Pass(np.real(energy), F, theta0, q1, q2, max(q1.error, q2.error), ok1 and ok2, nt, wb_final)
+    return _Pass(energy[:N], F, theta0, q1, q2, max(q1.error, q2.error), ok1 and ok2, nt, wb_final, e_uni)
 
 
 #: Safety factor on the 1/Nt extrapolation of the harmonic truncation error. Measured on
@@ -807,13 +852,13 @@ def solve(
     _check_speed(track, speed)
     tol = settings.tolerance
     if settings.harmonics is not None:
-        p = _solve_fixed(track, wheel, speed, settings.harmonics, settings)
+        p = _solve_fixed(track, wheel, speed, settings.harmonics, settings, _with_uniform)
         trunc_err = float("nan")
     else:
         prev = _solve_fixed(track, wheel, speed, 1, settings)
         nh = 2
         while True:
-            p = _solve_fixed(track, wheel, speed, nh, settings)
+            p = _solve_fixed(track, wheel, speed, nh, settings, _with_uniform)
             trunc_err = truncation_error(prev.energy, prev.nt, p.energy, p.nt)
             if trunc_err + p.quad_error <= tol or nh >= settings.max_harmonics:
                 break
@@ -833,7 +878,9 @@ def solve(
         th, rail_h, sleeper_h = _histories(track, speed, p, settings.history_points)
     else:
         th, rail_h, sleeper_h = np.zeros(0), np.zeros((track.n_supports, 0)), np.zeros((track.n_supports, 0))
-    if _with_uniform:
+    if p.uniform_energy is not None:
+        e_uni = p.uniform_energy
+    elif _with_uniform:
         nh = int((p.nt - (track.n_supports - 1) // 2) // track.n_supports)
         e_uni = uniform_energy(track, wheel, speed, _uniform_settings(settings, nh))
     else:
