@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
 from collections.abc import Iterator
 from pathlib import Path
 from types import ModuleType
@@ -17,6 +18,10 @@ from trackdeg import pipeline
 from trackdeg.cli import app
 from trackdeg.store import hotspots, runs
 from trackdeg.synthetic import write_network
+
+# Prefect's default 20 s for the temporary server's first start (15-17 s idle) times out on a
+# busy machine; read when prefect is first imported, which happens after collection.
+os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "120")
 
 REPO = Path(__file__).resolve().parents[1]
 SMALL_KM, SMALL_SEED = 1.0, 1  # 4 sections, 10 evaluations

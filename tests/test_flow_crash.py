@@ -54,7 +54,7 @@ def run_env(tmp: Path) -> dict[str, str]:
     # to start), this test's own result cache
     env.update(PREFECT_LOCAL_STORAGE_PATH=str(tmp / "cache"),
                OPENBLAS_NUM_THREADS="1", PREFECT_SERVER_ANALYTICS_ENABLED="false", DO_NOT_TRACK="1",
-               PREFECT_LOGGING_LEVEL="WARNING")
+               PREFECT_LOGGING_LEVEL="WARNING", PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS="120")
     return env
 
 

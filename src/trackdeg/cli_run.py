@@ -25,19 +25,25 @@ from trackdeg.cli import app, fail
 #: (stopping it at once logged "Error flushing events" tracebacks from its recorder).
 EPHEMERAL_DRAIN_S = 2.0
 
+#: How long to wait for the temporary Prefect server to start [s]. Prefect's default, 20 s, is
+#: too short here: a first start with an empty PREFECT_HOME took 15-17 s on an idle 2-core
+#: machine and timed out on a busy one.
+EPHEMERAL_STARTUP_TIMEOUT_S = 120
+
 #: Rows of the console table.
 TOP_ROWS = 10
 
 
 def configure_prefect_environment(workdir: str | Path | None = None) -> None:
     """Defaults for running Prefect from the CLI: ``PREFECT_HOME`` under ``workdir``
-    (default: the working directory) ``/.prefect`` unless set, telemetry and analytics off.
-    Call before importing ``prefect``."""
+    (default: the working directory) ``/.prefect`` unless set, telemetry and analytics off,
+    :data:`EPHEMERAL_STARTUP_TIMEOUT_S` for the temporary server. Call before importing ``prefect``."""
     home = Path(workdir) if workdir is not None else Path.cwd()
     os.environ.setdefault("PREFECT_HOME", str(home / ".prefect"))
     os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
     os.environ.setdefault("DO_NOT_TRACK", "1")
     os.environ.setdefault("RERUN_ANALYTICS", "0")
+    os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", str(EPHEMERAL_STARTUP_TIMEOUT_S))
 
 
 def _progress() -> Any:
