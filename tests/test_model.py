@@ -39,12 +39,14 @@ def nominal_hotspot(ratios: list[float], n1: int = 7, n3: int = 25, rail: Rail =
 @pytest.mark.parametrize(("n1", "n3"), [(3, 4), (7, 25)])
 def test_r_equal_one_is_the_one_support_model(speed_kmh: float, n1: int, n3: int) -> None:
     """r = 1: identical E_i at all supports, equal to the one-support model, whatever N1/N3."""
-    one = solve(Track(RAIL, 0.6, (NOMINAL_SUPPORT,)), WHEEL, speed_kmh * KMH, NH1)
-    many = solve(nominal_hotspot([1.0], n1, n3), WHEEL, speed_kmh * KMH, NH1)
+    tight = SolverSettings(harmonics=1, quadrature_tolerance=1e-8)
+    one = solve(Track(RAIL, 0.6, (NOMINAL_SUPPORT,)), WHEEL, speed_kmh * KMH, tight)
+    many = solve(nominal_hotspot([1.0], n1, n3), WHEEL, speed_kmh * KMH, tight)
     # only residue class 0 is excited; the adaptive frequency grids differ, so agreement is
-    # to the quadrature tolerance (tolerance/50 = 1e-4), not to rounding
+    # to the quadrature tolerance (1e-8 here, measured ~1e-10), not to rounding
     assert np.ptp(many.energy) / many.energy.mean() < 1e-9
-    np.testing.assert_allclose(many.energy, one.energy[0], rtol=2e-4)
+    np.testing.assert_allclose(many.energy, one.energy[0], rtol=1e-8)
+    assert many.uniform_energy == pytest.approx(one.energy[0], rel=1e-8)
     assert many.mdd < 1e-8 * many.rms
 
 
@@ -210,6 +212,24 @@ CASES = {
 }
 
 
+def test_dense_and_structured_agree_full_size() -> None:
+    """The paper's period (N = 33) with two sleeper harmonics (Nt = 82, 165 x 165 dense)."""
+    track = nominal_hotspot([0.25])
+    s = dict(harmonics=2, histories=False)
+    a = solve(track, WHEEL, 200 * KMH, SolverSettings(**s), _with_uniform=False)
+    b = solve(track, WHEEL, 200 * KMH, SolverSettings(method="dense", **s), _with_uniform=False)
+    np.testing.assert_allclose(a.energy, b.energy, rtol=1e-8)
+
+
+def test_fully_hanging_sleeper() -> None:
+    """r = 0: no ballast contact (k_b = c_b = 0): its damper dissipates nothing, and the
+    support after it takes the load (MODEL_NOTES' trend continued)."""
+    r = solve(nominal_hotspot([0.0], 7, 45), WHEEL, 300 * KMH, NH1)
+    assert r.energy[7] == 0.0
+    assert r.energy[8] > 5 * r.uniform_energy
+    assert r.converged
+
+
 @pytest.mark.parametrize("name", sorted(CASES))
 @pytest.mark.parametrize("speed_kmh", [30.0, 280.0])
 def test_dense_and_structured_agree(name: str, speed_kmh: float) -> None:
@@ -234,11 +254,18 @@ def test_one_sleeper_harmonic_within_half_a_percent(speed_kmh: float) -> None:
     assert np.max(np.abs(coarse - fine) / fine) < 0.005
 
 
-def test_automatic_harmonics_reports_error() -> None:
-    r = solve(nominal_hotspot([0.25], 5, 15), WHEEL, 100 * KMH, SolverSettings())
+@pytest.mark.parametrize("speed_kmh", [100.0, 300.0])
+def test_automatic_harmonics_meet_the_tolerance(speed_kmh: float) -> None:
+    """The automatic choice says converged, and its E_i are truly within the tolerance of a
+    fine (nh = 8) solution; its estimate is not below the true error."""
+    track = nominal_hotspot([0.25], 7, 35)
+    r = solve(track, WHEEL, speed_kmh * KMH, SolverSettings())
+    fine = solve(track, WHEEL, speed_kmh * KMH, SolverSettings(harmonics=8), _with_uniform=False).energy
+    true_error = np.max(np.abs(r.energy - fine) / fine)
     assert r.converged
-    assert 0 < r.error_estimate <= 0.005
-    assert r.settings["sleeper_harmonics"] >= 2
+    assert r.settings["truncation_error"] is not None
+    assert true_error <= 0.005
+    assert r.error_estimate >= true_error
 
 
 def test_unreachable_tolerance_is_flagged() -> None:

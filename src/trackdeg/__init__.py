@@ -5,6 +5,7 @@ The physics core (:mod:`trackdeg.params`, :mod:`trackdeg.model`) depends on nump
 only; storage, recordings and orchestration live in their own modules and are imported lazily.
 """
 
+from trackdeg.model import Receptance, Result, SolverSettings, receptance, solve, solve_hotspot
 from trackdeg.params import (
     NOMINAL_SUPPORT,
     RAIL_PROFILES,
@@ -24,10 +25,16 @@ __all__ = [
     "RAIL_PROFILES",
     "TABLE1",
     "Rail",
+    "Receptance",
+    "Result",
+    "SolverSettings",
     "Support",
     "Track",
     "Wheel",
     "__version__",
     "hotspot_track",
     "rail_profile",
+    "receptance",
+    "solve",
+    "solve_hotspot",
 ]

@@ -8,12 +8,13 @@ Anything omitted takes the nominal value of Table 1 in [1]. A bad file raises
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from trackdeg.errors import CaseFileError, ParameterError
-from trackdeg.model import SolverSettings, calibrate_section_lengths
+from trackdeg.model import Result, SolverSettings, calibrate_section_lengths, solve
 from trackdeg.params import (
     NOMINAL_SLEEPER_SPACING,
     NOMINAL_SUPPORT,
@@ -30,15 +31,78 @@ KN = 1e3  # kN -> N, kNs/m -> N s/m
 KMH = 1.0 / 3.6  # km/h -> m/s
 
 
+#: Where a model parameter comes from in the case file (for error messages).
+PARAMETER_KEYS = {
+    "speed": "speed_kmh",
+    "pad_stiffness": "track/pad_stiffness_MN_per_m",
+    "pad_damping": "track/pad_damping_kNs_per_m",
+    "sleeper_mass": "track/sleeper_mass_kg",
+    "ballast_stiffness": "track/ballast_stiffness_MN_per_m",
+    "ballast_damping": "track/ballast_damping_kNs_per_m",
+    "sleeper_spacing": "track/sleeper_spacing_m",
+    "unsprung_mass": "wheel/unsprung_mass_kg",
+    "static_load": "wheel/static_load_kN",
+    "contact_stiffness": "wheel/contact_stiffness_MN_per_m",
+    "rail.bending_stiffness": "rail/EI_MNm2",
+    "rail.mass_per_length": "rail/mass_kg_per_m",
+    "r": "section/degraded",
+    "tolerance": "tolerance",
+    "harmonics": "harmonics",
+}
+
+
 @dataclass(frozen=True)
 class Case:
-    """A parsed case: the period, wheel, speed [m/s] and solver settings."""
+    """A parsed case: the period at the case's speed, the wheel, speed [m/s], solver settings,
+    and (for a hotspot section) what is needed to rebuild the period at another speed."""
 
     track: Track
     wheel: Wheel
     speed: float
     settings: SolverSettings
     n1_chosen: bool = False
+    ratios: tuple[float, ...] | None = None  # None: a measured period (support_stiffness list)
+    n1: int | None = None  # as given in the file (None: chosen by convergence)
+    n3: int | None = None
+    damping_model: str = "constant_ratio"
+
+    def track_at(self, speed: float) -> Track:
+        """The period for ``speed`` [m/s]: N1/N3 that the file left open are chosen again by
+        the convergence criterion at that speed (the wake lengthens with speed)."""
+        if self.ratios is None or not self.n1_chosen or not self.ratios:
+            return self.track
+        t = self.track
+        c1, c3 = calibrate_section_lengths(
+            t.rail, t.reference, self.ratios, self.wheel, speed,
+            sleeper_spacing=t.sleeper_spacing, damping_model=self.damping_model,  # type: ignore[arg-type]
+            tolerance=self.settings.tolerance,
+        )
+        n1 = c1 if self.n1 is None else self.n1
+        n3 = c3 if self.n3 is None else self.n3
+        return hotspot_track(t.rail, t.reference, self.ratios, n1, n3, t.sleeper_spacing,
+                             self.damping_model)  # type: ignore[arg-type]
+
+
+def solve_case_at(case: Case, speed: float) -> Result:
+    """Solve ``case`` at ``speed`` [m/s] (N1/N3 re-chosen there if the file left them open)."""
+    return solve(case.track_at(speed), case.wheel, speed, case.settings)
+
+
+def _non_finite(data: Any, path: str = "") -> str | None:
+    """The JSON path of the first NaN or infinite number in ``data``, if any."""
+    if isinstance(data, float) and not math.isfinite(data):
+        return path or "(top level)"
+    if isinstance(data, dict):
+        for k, v in data.items():
+            found = _non_finite(v, f"{path}/{k}" if path else str(k))
+            if found:
+                return found
+    if isinstance(data, list):
+        for i, v in enumerate(data):
+            found = _non_finite(v, f"{path}/{i}")
+            if found:
+                return found
+    return None
 
 
 def _rail(spec: Any) -> Rail:
@@ -60,19 +124,44 @@ def _nominal_support(spec: dict[str, Any]) -> Support:
     )
 
 
+def _most_specific(validator: Any, data: Any) -> Any:
+    """The schema error to report: for a failed ``oneOf``, the error of the branch the data
+    was meant for (the one whose required keys are present, else the deepest error)."""
+    from jsonschema.exceptions import best_match
+
+    errors = list(validator.iter_errors(data))
+    if not errors:
+        return None
+    err = best_match(errors)
+    while err.context:
+        instance = err.instance if isinstance(err.instance, dict) else {}
+        branches: dict[int, list[Any]] = {}
+        for sub in err.context:
+            branches.setdefault(sub.relative_schema_path[0], []).append(sub)
+        options = err.schema.get("oneOf") or err.schema.get("anyOf") or []
+
+        def fits(i: int, options: list = options, instance: dict = instance) -> bool:
+            branch = options[i] if i < len(options) else {}
+            return bool(branch.get("required")) and all(k in instance for k in branch["required"])
+
+        chosen = [subs for i, subs in branches.items() if fits(i)]
+        pool = chosen[0] if chosen else [e for subs in branches.values() for e in subs]
+        err = max(pool, key=lambda e: len(e.absolute_path))
+    return err
+
+
 def parse_case(data: Any, source: str = "<case>") -> Case:
     """Validate ``data`` (a decoded case file) against the schema and build the :class:`Case`."""
     import jsonschema
 
     from trackdeg.ingest import load_schema
 
+    bad = _non_finite(data)
+    if bad:
+        raise CaseFileError(source, bad, "must be a finite number (NaN and infinity are not allowed)")
     validator = jsonschema.Draft202012Validator(load_schema("case"))
-    errors = sorted(validator.iter_errors(data), key=lambda e: list(e.absolute_path))
-    if errors:
-        err = errors[0]
-        # oneOf failures: report the most specific sub-error
-        if err.context:
-            err = min(err.context, key=lambda e: (len(e.schema_path), str(e.message)))
+    err = _most_specific(validator, data)
+    if err is not None:
         key = "/".join(str(p) for p in err.absolute_path) or "(top level)"
         raise CaseFileError(source, key, err.message)
     try:
@@ -100,7 +189,7 @@ def parse_case(data: Any, source: str = "<case>") -> Case:
             supports = tuple(nominal.with_ballast_stiffness(k * MN, damping_model) for k in stiff)
             differ = tuple(i for i, s in enumerate(supports) if s != nominal)
             track = Track(rail, spacing, supports, nominal, differ)
-            return Case(track, wheel, speed, settings)
+            return Case(track, wheel, speed, settings, damping_model=damping_model)
         ratios = [float(r) for r in section.get("degraded", [])]
         n1, n3 = section.get("n1"), section.get("n3")
         chosen = n1 is None or n3 is None
@@ -117,9 +206,10 @@ def parse_case(data: Any, source: str = "<case>") -> Case:
         if not ratios and n1 + n3 == 0:
             n1 = 1
         track = hotspot_track(rail, nominal, ratios, n1, n3, spacing, damping_model)
-        return Case(track, wheel, speed, settings, chosen)
+        return Case(track, wheel, speed, settings, chosen, tuple(ratios), section.get("n1"), section.get("n3"),
+                    damping_model)
     except ParameterError as exc:
-        raise CaseFileError(source, exc.parameter, exc.problem) from exc
+        raise CaseFileError(source, PARAMETER_KEYS.get(exc.parameter, exc.parameter), exc.problem) from exc
 
 
 def load_case(path: str | Path) -> Case:

@@ -20,9 +20,14 @@ def _load(path: Path):  # noqa: ANN202 - returns trackdeg.case.Case
     from trackdeg.case import load_case
 
     try:
-        return load_case(path)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", ConvergenceWarning)
+            case = load_case(path)
     except CaseFileError as exc:
         raise fail(str(exc)) from exc
+    for w in caught:
+        typer.echo(f"warning: {w.message}", err=True)
+    return case
 
 
 @app.command()
@@ -65,8 +70,11 @@ def solve(
         f"{result.mdd_index}   uniform E {result.uniform_energy:.4f} J"
     )
     status = "converged" if result.converged else "NOT CONVERGED"
-    console.print(f"{status}: error estimate {result.error_estimate:.2g} (tolerance {c.settings.tolerance:g}); "
-                  f"nh = {result.settings['sleeper_harmonics']}, Nt = {result.settings['harmonics_nt']}")
+    s = result.settings
+    trunc = "not estimated (nh pinned)" if s["truncation_error"] is None else f"{s['truncation_error']:.2g}"
+    ends = "" if s["end_deviation"] is None else f"; end supports {s['end_deviation']:.2%} off uniform"
+    console.print(f"{status}: error estimate {result.error_estimate:.2g} (tolerance {c.settings.tolerance:g}; "
+                  f"truncation {trunc}{ends}); nh = {s['sleeper_harmonics']}, Nt = {s['harmonics_nt']}")
 
 
 @app.command()
@@ -117,17 +125,26 @@ def sweep(
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """The indicators over a speed range (the x-axis of every figure in the paper)."""
-    from trackdeg.sweep import parse_speeds
-    from trackdeg.sweep import sweep as run_sweep
+    from functools import partial
 
+    from trackdeg.case import solve_case_at
+    from trackdeg.sweep import parallel_map, parse_speeds
+
+    if jobs < 1:
+        raise fail(f"--jobs: need at least 1 worker process, got {jobs}")
     c = _load(case)
     try:
         kmh = parse_speeds(speeds)
         if kmh.size == 0:
             raise ParameterError("speeds", "no speed given")
+        for v in kmh:  # every speed checked before any solve
+            if not 0 < v < c.track.critical_speed() * 3.6:
+                raise ParameterError("speeds", f"{v:g} km/h is not in (0, critical speed "
+                                     f"{c.track.critical_speed() * 3.6:.0f} km/h)")
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", ConvergenceWarning)
-            results = run_sweep(c.track, c.wheel, kmh / 3.6, c.settings, jobs=jobs)
+            # N1/N3 that the case leaves open are chosen again at every speed
+            results = parallel_map(partial(solve_case_at, c), list(kmh / 3.6), jobs)
     except ParameterError as exc:
         name = "--speeds" if exc.parameter in ("speeds", "speed") else exc.parameter
         raise fail(f"{case}: {name}: {exc.problem}") from exc

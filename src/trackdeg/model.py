@@ -447,9 +447,11 @@ class SolverSettings:
     tolerance : float
         Target relative error on every E_i [-] (default 0.5 %).
     harmonics : int or None
-        Sleeper-spacing harmonics nh kept (Nt = nh N + (N-1)//2); ``None`` chooses nh
-        automatically: nh = 1, 2, ... until the estimated truncation error is below
-        half the tolerance.
+        Sleeper-spacing harmonics nh >= 1 kept (Nt = nh N + (N-1)//2). ``None`` chooses nh
+        automatically: nh = 1, 2, ... until the estimated truncation error plus the
+        quadrature error is within the tolerance. A pinned nh is not checked for truncation
+        (``settings["truncation_error"]`` is None): nh = 1 is validated within 0.4 % of nh = 8
+        on the Table 1 track (tests/test_model.py, tests/test_validation.py).
     max_harmonics : int
         Upper bound of the automatic choice.
     quadrature_tolerance : float or None
@@ -473,8 +475,8 @@ class SolverSettings:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.tolerance) and 0.0 < self.tolerance < 0.5):
             raise ParameterError("tolerance", f"must be in (0, 0.5), got {self.tolerance}")
-        if self.harmonics is not None and self.harmonics < 0:
-            raise ParameterError("harmonics", f"must be >= 0, got {self.harmonics}")
+        if self.harmonics is not None and self.harmonics < 1:
+            raise ParameterError("harmonics", f"must be >= 1 (nh = 0 keeps no sleeper harmonic), got {self.harmonics}")
         if self.method not in ("structured", "dense"):
             raise ParameterError("method", f"unknown method {self.method!r}; valid: structured, dense")
 
@@ -526,9 +528,12 @@ class Result:
     sleeper_displacement : ndarray
         (N, T) sleeper displacement at each support [m], positive downward.
     converged : bool
-        Whether the error estimate met the tolerance.
+        Whether the error estimate met the tolerance and, for a hotspot period, the end
+        supports are within the tolerance of the uniform track (§3.2; else the period is too
+        short for the defect's influence to vanish).
     error_estimate : float
-        Estimated relative error on the E_i (harmonic truncation + quadrature) [-].
+        Estimated relative error on the E_i: quadrature plus, where estimated (automatic
+        harmonics), harmonic truncation [-].
     settings : dict
         The numerical settings used (method, nh, Nt, nodes, tolerances, errors).
     """
@@ -563,13 +568,9 @@ class Result:
             "rms_dd_J": self.rms_dd,
             "mdd_J": self.mdd,
             "mdd_index": self.mdd_index,
-            "dd_degraded_J": None if math.isnan(self.dd_degraded) else self.dd_degraded,
             "uniform_energy_J": self.uniform_energy,
-            "speed_kmh": self.speed * 3.6,
-            "static_deflection_m": self.static_deflection,
             "converged": self.converged,
-            "error_estimate": self.error_estimate,
-            "settings": self.settings,
+            "settings": {**self.settings, "error_estimate": self.error_estimate},
         }
 
 
@@ -865,6 +866,7 @@ def solve(
             prev, nh = p, nh + 1
     error = (trunc_err if math.isfinite(trunc_err) else 0.0) + p.quad_error
     converged = p.quad_converged and error <= tol
+    problems = [] if converged else [f"error estimate {error:.2g} above tolerance {tol:g}"]
     energy = p.energy
     dd, mdd, idx, rms, rms_dd = indicators(energy)
     dd_deg = float(dd[max(track.degraded)]) if track.degraded and max(track.degraded) < dd.size else float("nan")
@@ -885,6 +887,15 @@ def solve(
         e_uni = uniform_energy(track, wheel, speed, _uniform_settings(settings, nh))
     else:
         e_uni = float(np.mean(energy))
+    # §3.2: in a hotspot period the ends must be back at the uniform-track level
+    ends_nominal = track.supports[0] == track.reference and track.supports[-1] == track.reference
+    end_dev = None
+    if _with_uniform and ends_nominal and not track.is_uniform:
+        end_dev = float(max(abs(energy[0] / e_uni - 1.0), abs(energy[-1] / e_uni - 1.0)))
+        if end_dev > tol:
+            converged = False
+            problems.append(f"the period is too short: the end supports are {end_dev:.2%} off the uniform "
+                            f"track (tolerance {tol:g}); lengthen N1/N3 (§3.2)")
     nh_used = (p.nt - (track.n_supports - 1) // 2) // track.n_supports
     info = {
         "method": settings.method,
@@ -894,6 +905,7 @@ def solve(
         "quadrature_tolerance": settings.quad_rtol,
         "quadrature_error": p.quad_error,
         "truncation_error": None if not math.isfinite(trunc_err) else trunc_err,
+        "end_deviation": end_dev,
         "frequency_nodes_theta": int(p.quad_theta.omega.size),
         "frequency_nodes_energy": int(p.quad_energy.omega.size),
         "n1": int(min(track.degraded)) if track.degraded else None,
@@ -904,8 +916,8 @@ def solve(
     }
     if not converged:
         warnings.warn(
-            f"solution at {speed * 3.6:.1f} km/h did not reach tolerance {tol:g} "
-            f"(estimate {error:.2g}); result flagged converged=False",
+            f"solution at {speed * 3.6:.1f} km/h not converged: {'; '.join(problems)}; "
+            "result flagged converged=False",
             ConvergenceWarning,
             stacklevel=2,
         )
@@ -941,7 +953,7 @@ def solve(
 def _initial_lengths(speed: float) -> tuple[int, int]:
     """A first guess of N1, N3 [-]: the wake behind a defect lengthens with speed."""
     kmh = speed * 3.6
-    return 5, 10 + int(math.ceil(kmh / 20.0))
+    return 5, 10 + int(math.ceil(round(kmh, 6) / 20.0))  # round: 300/3.6*3.6 is not 300
 
 
 def calibrate_section_lengths(
@@ -961,8 +973,10 @@ def calibrate_section_lengths(
 
     The convergence criterion of §3.2 in [1]: the influence of the non-uniformity has
     vanished at both extremities of the period, i.e. E at the first and the last support is
-    within ``tolerance`` of the uniform-track value. Starting from :func:`_initial_lengths`,
-    N3 grows (x1.4) while the last support fails, then N1 while the first one fails.
+    within ``tolerance`` of the uniform-track value (at the end: the last two supports, as
+    the wake oscillates and can cross the uniform level). Starting from
+    :func:`_initial_lengths`, N3 grows (x1.4) while the last supports fail, then N1 (x1.4)
+    and N3 (x1.2) while the first one fails (it sees the previous period's wake too).
     Raises :class:`ConvergenceWarning` and returns the last lengths if ``max_iterations``
     does not suffice.
     """
@@ -976,10 +990,14 @@ def calibrate_section_lengths(
             warnings.simplefilter("ignore", ConvergenceWarning)
             energy = solve(track, wheel, speed, settings, _with_uniform=False).energy
         dev = np.abs(energy - e_uni) / e_uni
-        if dev[-1] > tolerance:
+        # the last two supports, not one: the wake oscillates (wavelength ~3 sleepers at
+        # 300 km/h) and can cross the uniform level at the last support while it is still off
+        if dev[-2:].max() > tolerance:
             n3 = int(math.ceil(1.4 * n3))
         elif dev[0] > tolerance:
+            # the first supports see both the defect ahead and the previous period's wake
             n1 = int(math.ceil(1.4 * n1))
+            n3 = int(math.ceil(1.2 * n3))
         else:
             return n1, n3
     warnings.warn(

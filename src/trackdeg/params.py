@@ -142,7 +142,8 @@ class Support:
     sleeper_mass : float
         M_s [kg] (the sleeper mass per rail seat, 142.5 kg nominal in [1]).
     ballast_stiffness : float
-        k_b [N/m]; 0 is allowed (a fully hanging sleeper) only if the pad keeps the rail up.
+        k_b [N/m] >= 0; 0 is a fully hanging sleeper (no ballast contact: the sleeper mass
+        hangs on the railpad, its neighbours carry the rail).
     ballast_damping : float
         c_b [N s/m].
     """
@@ -157,7 +158,7 @@ class Support:
         _check_positive("pad_stiffness", self.pad_stiffness)
         _check_non_negative("pad_damping", self.pad_damping)
         _check_positive("sleeper_mass", self.sleeper_mass)
-        _check_positive("ballast_stiffness", self.ballast_stiffness)
+        _check_non_negative("ballast_stiffness", self.ballast_stiffness)
         _check_non_negative("ballast_damping", self.ballast_damping)
 
     @property
@@ -166,13 +167,14 @@ class Support:
         return self.pad_stiffness * self.ballast_stiffness / (self.pad_stiffness + self.ballast_stiffness)
 
     def with_ballast_ratio(self, ratio: float, damping_model: DampingModel = "constant_ratio") -> Support:
-        """This support with its ballast stiffness scaled by ``ratio`` = r = k_b,0 / k_b,1.
+        """This support with its ballast stiffness scaled by ``ratio``: r = k_b,degraded /
+        k_b,nominal (the paper's k_b,0 / k_b,1), r >= 0.
 
         ``constant_ratio`` scales the ballast damping too (c_b/k_b kept, §3.4 in [1]);
         ``constant`` keeps c_b (the benchmark of §3.3 in [1]).
         """
-        if not math.isfinite(ratio) or ratio <= 0.0:
-            raise ParameterError("r", f"stiffness ratio must be > 0, got {ratio!r}")
+        if not math.isfinite(ratio) or ratio < 0.0:
+            raise ParameterError("r", f"stiffness ratio must be a finite number >= 0, got {ratio!r}")
         damping = self.ballast_damping * ratio if damping_model == "constant_ratio" else self.ballast_damping
         if damping_model not in DAMPING_MODELS:
             raise ParameterError("damping_model", f"unknown {damping_model!r}; valid: {', '.join(DAMPING_MODELS)}")
@@ -180,7 +182,7 @@ class Support:
 
     def with_ballast_stiffness(self, stiffness: float, damping_model: DampingModel = "constant_ratio") -> Support:
         """This support with ballast stiffness ``stiffness`` [N/m]; damping by ``damping_model``."""
-        _check_positive("ballast_stiffness", stiffness)
+        _check_non_negative("ballast_stiffness", stiffness)
         return self.with_ballast_ratio(stiffness / self.ballast_stiffness, damping_model)
 
 
@@ -323,13 +325,14 @@ class Track:
         return Track(self.rail, self.sleeper_spacing, (self.reference,) * n_supports, self.reference)
 
     def critical_speed(self) -> float:
-        """A lower estimate of the track's critical speed [m/s]: the minimum phase velocity of
-        an Euler-Bernoulli beam with the rail mass plus the smeared sleeper mass on the smeared
-        support stiffness of the weakest support of the period,
-        v_cr = (4 k EI / m^2)^(1/4), k = k_s / l_s, m = rho*A + M_s / l_s.
+        """An estimate of the track's critical speed [m/s]: the minimum phase velocity of an
+        Euler-Bernoulli beam with the rail mass plus the smeared sleeper mass on the smeared
+        mean support stiffness of the period, v_cr = (4 k EI / m^2)^(1/4), k = mean k_s / l_s,
+        m = rho*A + mean M_s / l_s (1223 km/h for the Table 1 track). Carrying the sleeper
+        mass fully makes it conservative; shear and discrete supports are ignored.
         """
-        k = min(s.static_stiffness for s in self.supports) / self.sleeper_spacing
-        m = self.rail.mass_per_length + max(s.sleeper_mass for s in self.supports) / self.sleeper_spacing
+        k = float(np.mean([s.static_stiffness for s in self.supports])) / self.sleeper_spacing
+        m = self.rail.mass_per_length + float(np.mean([s.sleeper_mass for s in self.supports])) / self.sleeper_spacing
         return (4.0 * k * self.rail.bending_stiffness / m**2) ** 0.25
 
 
