@@ -192,7 +192,8 @@ def _evaluate(jobs: list[tuple[Section, TrafficClass]], dask_address: str | None
             "dask: no PREFECT_API_URL, so every Dask worker starts its own temporary Prefect server; "
             "run the workers against a Prefect server (docs/DEPLOYMENT.md)")
     with DaskTaskRunner(address=dask_address) as runner:
-        futures = [runner.submit(evaluate_task, {"section": quote(s), "traffic": quote(t)}) for s, t in jobs]
+        # plain parameters here: a runner's own submit() does not unwrap quote() before naming the run
+        futures = [runner.submit(evaluate_task, {"section": s, "traffic": t}) for s, t in jobs]
         return _collect(futures)
 
 
