@@ -142,7 +142,10 @@ def print_result(result: Any) -> None:
         table.add_row(str(r["rank"]), r["line_id"], r["track"], r["direction"], f"{r['chainage_m']:.1f}",
                       f"{r['first_sleeper']}-{r['last_sleeper']}", f"{r['min_r']:.3f}", r["worst_traffic"],
                       f"{r['worst_mdd_J']:.3f}", f"{r['score_J_per_year']:.4g}")
-    console.print(table)
+    if result.ranking:
+        console.print(table)
+    else:
+        console.print(f"run {result.run_id}: no hotspots (no support below the degradation threshold)")
     t = result.timings
     rate = result.n_evaluations / t["solve_s"] if t.get("solve_s") else float("nan")
     console.print(f"{result.n_sections} section(s), {result.n_evaluations} evaluation(s), {rate:.1f} per s; "
