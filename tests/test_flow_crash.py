@@ -102,8 +102,9 @@ def test_killed_run_reruns_to_the_same_result_reusing_finished_solves(tmp_path: 
     assert proc.returncode == 0, output
     assert "RUN 1 True" in output
     resolved = lines(second_counter)
-    # only the solves the killed run had not cached ran again (each once)
-    assert len(resolved) == n_jobs - cached
+    # only the solves the killed run had not cached ran again, each once (a result file being
+    # written at the instant of the kill may be unreadable and its solve run again: + 1)
+    assert n_jobs - cached <= len(resolved) <= n_jobs - cached + 1, output
     assert len(set(resolved)) == len(resolved)
     assert cached >= done_before_kill - 2  # a solve may finish between its count and its cache write
 
