@@ -23,7 +23,10 @@ slower classes need, which only costs solve time.
 
 Failure rules: the store is written in one transaction (:func:`trackdeg.store.write_run`),
 and recordings are written into a temporary folder next to ``out_dir`` and moved in only
-after the store write succeeded, so a run that fails leaves both as they were.
+after the store write succeeded, so a run that fails before or in the store write leaves both
+as they were. The recordings need the store's run and hotspot ids, so they come after it: if
+writing them fails, the (complete, correct) run stays stored and ``out_dir`` is untouched; a
+re-run finds the run by its key (``created=False``) and writes the recordings.
 
 Units: SI inside (m, m/s, N, J); the store's and recordings' field names carry their units
 (km/h, kN, MN/m) and every conversion is commented where it happens.
