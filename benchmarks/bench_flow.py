@@ -3,6 +3,7 @@ seconds per step and peak memory, on the sample network and on synthetic network
 
     .venv/bin/python benchmarks/bench_flow.py                     # sample + 100 km, Prefect flow
     .venv/bin/python benchmarks/bench_flow.py --km 1000           # issue 6 target: <= 15 min, <= 2 GB
+    .venv/bin/python benchmarks/bench_flow.py --km 100 --batch 10  # 10 solves per Prefect task
     .venv/bin/python benchmarks/bench_flow.py --km 20 --runner plain --jobs 2
     .venv/bin/python benchmarks/bench_flow.py --km 20 --dask-compare   # 1 vs 2 Dask workers
 
@@ -47,7 +48,8 @@ def network_files(km: float | None, workdir: Path) -> tuple[Path, Path]:
     return files["profile"], files["operations"]
 
 
-def run_case(km: float | None, runner: str, jobs: int, workdir: Path, dask_workers: int = 0) -> dict[str, Any]:
+def run_case(km: float | None, runner: str, jobs: int, workdir: Path, dask_workers: int = 0,
+             batch: int = 1) -> dict[str, Any]:
     """One case in this process; returns its figures."""
     os.environ["PREFECT_HOME"] = str(workdir / "prefect")
     os.environ["PREFECT_LOCAL_STORAGE_PATH"] = str(workdir / "cache")
@@ -73,12 +75,13 @@ def run_case(km: float | None, runner: str, jobs: int, workdir: Path, dask_worke
         from trackdeg.flows import rank_network
 
         flow = rank_network.with_options(task_runner=ThreadPoolTaskRunner(max_workers=jobs))
-        result = flow(str(profile), str(operations), db_url=url, out_dir=str(workdir / "out"))
+        result = flow(str(profile), str(operations), db_url=url, out_dir=str(workdir / "out"), batch_size=batch)
     wall = time.perf_counter() - t0
     t = result.timings
     return {
         "case": "sample" if km is None else f"{km:g} km",
-        "runner": f"dask x{dask_workers}" if dask_workers else f"{runner} x{jobs}",
+        "runner": (f"dask x{dask_workers}" if dask_workers else f"{runner} x{jobs}")
+        + (f" batch {batch}" if batch > 1 else ""),
         "sections": result.n_sections,
         "evaluations": result.n_evaluations,
         "evaluations_per_s": result.n_evaluations / t["solve_s"] if t["solve_s"] > 0 else None,
@@ -89,11 +92,11 @@ def run_case(km: float | None, runner: str, jobs: int, workdir: Path, dask_worke
     }
 
 
-def spawn_case(km: float | None, runner: str, jobs: int, dask_workers: int = 0) -> dict[str, Any]:
+def spawn_case(km: float | None, runner: str, jobs: int, dask_workers: int = 0, batch: int = 1) -> dict[str, Any]:
     """:func:`run_case` in a fresh interpreter (own peak RSS, own Prefect server and cache)."""
     with tempfile.TemporaryDirectory(prefix="bench_flow_") as tmp:
         args = [sys.executable, __file__, "--single", "--runner", runner, "--jobs", str(jobs),
-                "--dask-workers", str(dask_workers), "--workdir", tmp]
+                "--dask-workers", str(dask_workers), "--workdir", tmp, "--batch", str(batch)]
         if km is not None:
             args += ["--km", str(km)]
         env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
@@ -129,7 +132,7 @@ def main() -> None:
     args = parser.parse_args()
     if args.single:
         km = args.km[0] if args.km else None
-        print(json.dumps(run_case(km, args.runner, args.jobs, args.workdir, args.dask_workers)))
+        print(json.dumps(run_case(km, args.runner, args.jobs, args.workdir, args.dask_workers, args.batch)))
         return
     cases: list[float | None] = ([] if args.no_sample else [None]) + (args.km or ([] if args.no_sample else [100.0]))
     rows = []
@@ -137,7 +140,7 @@ def main() -> None:
         if args.dask_compare:
             rows += [spawn_case(km, "plain", 1, dask_workers=n) for n in (1, 2)]
         else:
-            rows.append(spawn_case(km, args.runner, args.jobs))
+            rows.append(spawn_case(km, args.runner, args.jobs, batch=args.batch))
         show(rows[-2:] if args.dask_compare else rows[-1:])
         sys.stdout.flush()
     print()

@@ -105,6 +105,18 @@ def test_flow_into_postgresql(network: dict[str, Path], reference: pipeline.Netw
     check_flow_run(network, reference, pg_url, tmp_path / "out")
 
 
+def test_flow_in_batches_gives_the_same_ranking(network: dict[str, Path], reference: pipeline.NetworkResult,
+                                               tmp_path: Path) -> None:
+    from trackdeg.flows import rank_network
+
+    result = rank_network(str(network["profile"]), str(network["operations"]), db_url=f"sqlite:///{tmp_path / 'b.db'}",
+                          out_dir=str(tmp_path / "out"), recordings=False, batch_size=4)
+    assert result.n_evaluations == reference.n_evaluations
+    assert [(r["hotspot"], r["rank"]) for r in result.ranking] == [(r["hotspot"], r["rank"]) for r in reference.ranking]
+    assert [r["score_J_per_year"] for r in result.ranking] == pytest.approx(
+        [r["score_J_per_year"] for r in reference.ranking], rel=1e-12)
+
+
 def test_flow_publishes_the_ranking_artifact(network: dict[str, Path], tmp_path: Path) -> None:
     from prefect.client.orchestration import get_client
     from prefect.client.schemas.filters import ArtifactFilter, ArtifactFilterKey, FlowRunFilter, FlowRunFilterId

@@ -111,6 +111,22 @@ def evaluate_task(section: Section, traffic: TrafficClass) -> pipeline.Evaluatio
     return out
 
 
+def evaluation_batch_cache_key(context: TaskRunContext | None, parameters: dict[str, Any]) -> str:
+    """Prefect ``cache_key_fn`` of the batch task: a hash of its jobs' cache keys, in order."""
+    import hashlib
+
+    keys = "".join(pipeline.evaluation_cache_key(s, t) for s, t in parameters["jobs"])
+    return "evaluate-batch-" + hashlib.sha256(keys.encode("ascii")).hexdigest()
+
+
+@task(name="evaluate-batch", cache_key_fn=evaluation_batch_cache_key, persist_result=True,
+      task_run_name="evaluate-batch from {jobs[0][0].key}")
+def evaluate_batch_task(jobs: list[tuple[Section, TrafficClass]]) -> list[pipeline.EvaluationOutcome]:
+    """Several solves in one task run (``batch_size`` > 1: less Prefect overhead per solve on big
+    networks; a crash then re-solves whole unfinished batches)."""
+    return [pipeline.evaluate_section(s, t) for s, t in jobs]
+
+
 @task(name="store", retries=STORE_RETRIES, retry_delay_seconds=STORE_RETRY_DELAYS_S, cache_policy=NO_CACHE)
 def store_task(db_url: str | None, inputs: pipeline.StoreInputs) -> Any:
     """Write the run to the store in one transaction (retried with back-off)."""
@@ -172,19 +188,37 @@ def artifact_task(result: pipeline.NetworkResult) -> Any:
 # --------------------------------------------------------------------------------------
 # The flow
 # --------------------------------------------------------------------------------------
-def _collect(futures: Sequence[PrefectFuture[Any]]) -> list[pipeline.EvaluationOutcome]:
-    for _ in as_completed(list(futures)):
-        _report("done", 1)
+def _collect(futures: Sequence[PrefectFuture[Any]], sizes: Sequence[int] | None = None) -> list[Any]:
+    """The futures' results in order; reports ``sizes[i]`` solves done as future i finishes."""
+    index = {id(f): i for i, f in enumerate(futures)}
+    for done in as_completed(list(futures)):
+        _report("done", sizes[index[id(done)]] if sizes is not None else 1)
     return [f.result() for f in futures]
 
 
-def _evaluate(jobs: list[tuple[Section, TrafficClass]], dask_address: str | None) -> list[pipeline.EvaluationOutcome]:
+def _evaluate(jobs: list[tuple[Section, TrafficClass]], dask_address: str | None,
+              batch_size: int = 1) -> list[pipeline.EvaluationOutcome]:
     if not jobs:
         return []
+    if batch_size > 1:
+        batches = [jobs[i:i + batch_size] for i in range(0, len(jobs), batch_size)]
+        if dask_address is None:
+            futures = evaluate_batch_task.map([quote(b) for b in batches])
+            results = _collect(futures, [len(b) for b in batches])
+        else:
+            results = _on_dask(evaluate_batch_task, [{"jobs": b} for b in batches], dask_address,
+                               [len(b) for b in batches])
+        return [o for batch in results for o in batch]
     if dask_address is None:
         # quote(): no parameter introspection of the (deep) section dataclasses; it cost
         # ~50 ms per task run, more than the solve itself.
         return _collect(evaluate_task.map([quote(s) for s, _ in jobs], [quote(t) for _, t in jobs]))
+    # plain parameters here: a runner's own submit() does not unwrap quote() before naming the run
+    return _on_dask(evaluate_task, [{"section": s, "traffic": t} for s, t in jobs], dask_address)
+
+
+def _on_dask(the_task: Any, parameters: list[dict[str, Any]], dask_address: str,
+             sizes: Sequence[int] | None = None) -> list[Any]:
     from prefect_dask import DaskTaskRunner
 
     if PREFECT_API_URL.value() is None:
@@ -192,15 +226,14 @@ def _evaluate(jobs: list[tuple[Section, TrafficClass]], dask_address: str | None
             "dask: no PREFECT_API_URL, so every Dask worker starts its own temporary Prefect server; "
             "run the workers against a Prefect server (docs/DEPLOYMENT.md)")
     with DaskTaskRunner(address=dask_address) as runner:
-        # plain parameters here: a runner's own submit() does not unwrap quote() before naming the run
-        futures = [runner.submit(evaluate_task, {"section": s, "traffic": t}) for s, t in jobs]
-        return _collect(futures)
+        futures = [runner.submit(the_task, p) for p in parameters]
+        return _collect(futures, sizes)
 
 
 @flow(name="rank-network", task_runner=LOCAL_TASK_RUNNER, log_prints=False)
 def rank_network(profile: str, operations: str, db_url: str | None = None, out_dir: str = "out",
                  dask_address: str | None = None, mode: str = "idealised", recordings: bool = True,
-                 label: str | None = None) -> pipeline.NetworkResult:
+                 label: str | None = None, batch_size: int = 1) -> pipeline.NetworkResult:
     """Rank a network's hotspots: ingest and map, evaluate every section x traffic class,
     store atomically, write the MCAP/Rerun recordings, publish the ranking artifact.
 
@@ -221,6 +254,9 @@ def rank_network(profile: str, operations: str, db_url: str | None = None, out_d
         Write the recordings.
     label : str, optional
         Free text stored with the run.
+    batch_size : int
+        Solves per evaluate task: 1 (default) maps one task per section x traffic class;
+        more cuts Prefect's per-task overhead on big networks (the cache then holds batches).
     """
     from trackdeg.settings import get_settings
 
@@ -232,7 +268,7 @@ def rank_network(profile: str, operations: str, db_url: str | None = None, out_d
     jobs = pipeline.evaluation_jobs(mapped)
     _report("total", len(jobs))
     t1 = time.perf_counter()
-    outcomes = _evaluate(jobs, dask_address)
+    outcomes = _evaluate(jobs, dask_address, batch_size)
     t2 = time.perf_counter()
     logger.info("evaluated %d section x traffic class(es) in %.2f s (%.1f per s)", len(outcomes), t2 - t1,
                 len(outcomes) / max(t2 - t1, 1e-9))
