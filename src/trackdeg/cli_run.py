@@ -71,7 +71,7 @@ def _progress() -> Any:
 
 def run_network(profile: Path, operations: Path, *, db: str | None = None, out: Path | None = None,
                 dask: str | None = None, jobs: int | None = None, use_prefect: bool = True,
-                label: str | None = None, show_progress: bool = True) -> Any:
+                label: str | None = None, show_progress: bool = True, batch_size: int = 1) -> Any:
     """Run the ranking (the Prefect flow, or :func:`trackdeg.pipeline.evaluate_network` with
     ``use_prefect=False``) with a progress bar; returns the :class:`~trackdeg.pipeline.NetworkResult`.
     Raises :class:`~trackdeg.ingest_errors.InputError` for bad files."""
@@ -111,7 +111,7 @@ def run_network(profile: Path, operations: Path, *, db: str | None = None, out: 
         flows.set_progress(on_total, on_done)
         try:
             return flow(str(profile), str(operations), db_url=db_url, out_dir=str(out_dir), dask_address=dask,
-                        label=label)
+                        label=label, batch_size=batch_size)
         finally:
             flows.set_progress(None, None)
             from prefect.settings import PREFECT_API_URL
@@ -170,6 +170,8 @@ def run_command(
                                              show_default=False)] = None,
     no_prefect: Annotated[bool, typer.Option("--no-prefect", help="Run the pipeline without Prefect.")] = False,
     label: Annotated[str | None, typer.Option("--label", help="Free text stored with the run.")] = None,
+    batch: Annotated[int, typer.Option("--batch", min=1, help="Solves per Prefect evaluate task (big networks: "
+                                       "e.g. 10; a crash then re-solves whole batches).")] = 1,
 ) -> None:
     """Rank a network's hotspots: ingest, map, solve every section x traffic class, store,
     write the MCAP/Rerun recordings; prints the top-10 and the recordings' paths."""
@@ -182,7 +184,7 @@ def run_command(
             raise fail(f"{path}: no such file")
     try:
         result = run_network(profile, operations, db=db, out=out, dask=dask, jobs=jobs, use_prefect=not no_prefect,
-                             label=label)
+                             label=label, batch_size=batch)
     except (InputError, SectionError) as exc:
         raise fail(str(exc)) from None
     except StoreError as exc:
