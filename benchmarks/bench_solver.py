@@ -55,6 +55,8 @@ def target1(repeat: int) -> dict:
     t_fast = best_cpu(lambda: solve(track, WHEEL, v, fast), repeat)
     t_fast_nohist = best_cpu(lambda: solve(track, WHEEL, v, SolverSettings(harmonics=1, histories=False)), repeat)
     t_dense = best_cpu(lambda: solve(track, WHEEL, v, dense), max(1, repeat // 3))
+    dense_nohist = SolverSettings(harmonics=1, method="dense", histories=False)
+    t_dense_nohist = best_cpu(lambda: solve(track, WHEEL, v, dense_nohist), max(1, repeat // 3))
     a = solve(track, WHEEL, v, fast)
     b = solve(track, WHEEL, v, dense)
     agree = float(np.max(np.abs(a.energy - b.energy) / b.energy))
@@ -63,6 +65,8 @@ def target1(repeat: int) -> dict:
         "structured_without_histories_ms": 1e3 * t_fast_nohist,
         "dense_ms": 1e3 * t_dense,
         "speedup": t_dense / t_fast,
+        "dense_without_histories_ms": 1e3 * t_dense_nohist,
+        "speedup_without_histories": t_dense_nohist / t_fast_nohist,
         "max_rel_difference": agree,
         "frequency_nodes": a.settings["frequency_nodes_energy"],
     }
@@ -120,7 +124,8 @@ def main() -> None:
     t1 = target1(args.repeat)
     print(f"[1] nominal hotspot 300 km/h nh=1: structured {t1['structured_ms']:.1f} ms CPU "
           f"({t1['structured_without_histories_ms']:.1f} ms without histories), dense {t1['dense_ms']:.0f} ms, "
-          f"speed-up {t1['speedup']:.0f}x, max rel difference {t1['max_rel_difference']:.1e}, "
+          f"speed-up {t1['speedup']:.0f}x ({t1['speedup_without_histories']:.0f}x both without histories: "
+          f"{t1['dense_without_histories_ms']:.0f} ms dense), max rel difference {t1['max_rel_difference']:.1e}, "
           f"{t1['frequency_nodes']} frequency nodes   (target <= 20 ms, >= 50x)")
     if not args.skip_sweep:
         with tempfile.TemporaryDirectory():

@@ -973,7 +973,8 @@ def calibrate_section_lengths(
 
     The convergence criterion of §3.2 in [1]: the influence of the non-uniformity has
     vanished at both extremities of the period, i.e. E at the first and the last support is
-    within ``tolerance`` of the uniform-track value (at the end: the last two supports, as
+    within ``tolerance`` of the uniform-track value (here half of it, as a margin for the
+    solve that follows at possibly more harmonics) (at the end: the last two supports, as
     the wake oscillates and can cross the uniform level). Starting from
     :func:`_initial_lengths`, N3 grows (x1.4) while the last supports fail, then N1 (x1.4)
     and N3 (x1.2) while the first one fails (it sees the previous period's wake too).
@@ -989,7 +990,9 @@ def calibrate_section_lengths(
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)
             energy = solve(track, wheel, speed, settings, _with_uniform=False).energy
-        dev = np.abs(energy - e_uni) / e_uni
+        # half the tolerance: the solve that follows may use more harmonics, which moves the
+        # end supports by up to ~0.1 %, and must still pass the same criterion
+        dev = np.abs(energy - e_uni) / (0.5 * e_uni)
         # the last two supports, not one: the wake oscillates (wavelength ~3 sleepers at
         # 300 km/h) and can cross the uniform level at the last support while it is still off
         if dev[-2:].max() > tolerance:
