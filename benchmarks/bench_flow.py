@@ -125,6 +125,7 @@ def main() -> None:
     parser.add_argument("--runner", choices=["prefect", "plain"], default="prefect")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--dask-compare", action="store_true", help="1 vs 2 Dask worker processes")
+    parser.add_argument("--batch", type=int, default=1, help="solves per Prefect evaluate task (flow batch_size)")
     parser.add_argument("--json", type=Path, help="write the figures here")
     parser.add_argument("--single", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--dask-workers", type=int, default=0, help=argparse.SUPPRESS)
