@@ -49,7 +49,7 @@ def network_files(km: float | None, workdir: Path) -> tuple[Path, Path]:
 
 
 def run_case(km: float | None, runner: str, jobs: int, workdir: Path, dask_workers: int = 0,
-             batch: int = 1) -> dict[str, Any]:
+             batch: int = 0) -> dict[str, Any]:
     """One case in this process; returns its figures."""
     os.environ["PREFECT_HOME"] = str(workdir / "prefect")
     os.environ["PREFECT_LOCAL_STORAGE_PATH"] = str(workdir / "cache")
@@ -75,13 +75,14 @@ def run_case(km: float | None, runner: str, jobs: int, workdir: Path, dask_worke
         from trackdeg.flows import rank_network
 
         flow = rank_network.with_options(task_runner=ThreadPoolTaskRunner(max_workers=jobs))
-        result = flow(str(profile), str(operations), db_url=url, out_dir=str(workdir / "out"), batch_size=batch)
+        result = flow(str(profile), str(operations), db_url=url, out_dir=str(workdir / "out"),
+                      batch_size=batch or None)
     wall = time.perf_counter() - t0
     t = result.timings
     return {
         "case": "sample" if km is None else f"{km:g} km",
         "runner": (f"dask x{dask_workers}" if dask_workers else f"{runner} x{jobs}")
-        + (f" batch {batch}" if batch > 1 else ""),
+        + (f" batch {batch}" if batch > 1 else " batch auto" if batch == 0 else ""),
         "sections": result.n_sections,
         "evaluations": result.n_evaluations,
         "evaluations_per_s": result.n_evaluations / t["solve_s"] if t["solve_s"] > 0 else None,
@@ -92,7 +93,7 @@ def run_case(km: float | None, runner: str, jobs: int, workdir: Path, dask_worke
     }
 
 
-def spawn_case(km: float | None, runner: str, jobs: int, dask_workers: int = 0, batch: int = 1) -> dict[str, Any]:
+def spawn_case(km: float | None, runner: str, jobs: int, dask_workers: int = 0, batch: int = 0) -> dict[str, Any]:
     """:func:`run_case` in a fresh interpreter (own peak RSS, own Prefect server and cache)."""
     with tempfile.TemporaryDirectory(prefix="bench_flow_") as tmp:
         args = [sys.executable, __file__, "--single", "--runner", runner, "--jobs", str(jobs),
@@ -125,7 +126,8 @@ def main() -> None:
     parser.add_argument("--runner", choices=["prefect", "plain"], default="prefect")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--dask-compare", action="store_true", help="1 vs 2 Dask worker processes")
-    parser.add_argument("--batch", type=int, default=1, help="solves per Prefect evaluate task (flow batch_size)")
+    parser.add_argument("--batch", type=int, default=0,
+                        help="solves per Prefect evaluate task (flow batch_size; 0 = the flow's automatic choice)")
     parser.add_argument("--json", type=Path, help="write the figures here")
     parser.add_argument("--single", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--dask-workers", type=int, default=0, help=argparse.SUPPRESS)

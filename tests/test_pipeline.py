@@ -100,8 +100,8 @@ def test_evaluate_section_is_pure_and_picklable(network: dict[str, Path]) -> Non
     assert replace(a, solve_s=0.0) == replace(b, solve_s=0.0)
     n = section.track.n_supports
     assert len(a.energy_J) == len(a.dd_J) == len(a.sleepers) == len(a.chainage_m) == n
-    # DD per support is E_i - E_uniform (the store's profile), MDD the solver's max |E_{i+1} - E_i|
-    np.testing.assert_allclose(np.asarray(a.energy_J) - a.uniform_energy_J, a.dd_J, rtol=0, atol=1e-15)
+    # DD_i = E_{i+1} - E_i (Eq. 45), the last one to the next period's first support (E_N = E_0)
+    np.testing.assert_allclose(np.roll(a.energy_J, -1) - np.asarray(a.energy_J), a.dd_J, rtol=0, atol=1e-15)
     assert a.mdd_J == pytest.approx(np.max(np.abs(np.diff(a.energy_J))), rel=1e-12)
     # the degraded supports sit at their own sleeper numbers
     h = section.hotspot

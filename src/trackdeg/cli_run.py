@@ -71,7 +71,7 @@ def _progress() -> Any:
 
 def run_network(profile: Path, operations: Path, *, db: str | None = None, out: Path | None = None,
                 dask: str | None = None, jobs: int | None = None, use_prefect: bool = True,
-                label: str | None = None, show_progress: bool = True, batch_size: int = 1) -> Any:
+                label: str | None = None, show_progress: bool = True, batch_size: int | None = None) -> Any:
     """Run the ranking (the Prefect flow, or :func:`trackdeg.pipeline.evaluate_network` with
     ``use_prefect=False``) with a progress bar; returns the :class:`~trackdeg.pipeline.NetworkResult`.
     Raises :class:`~trackdeg.ingest_errors.InputError` for bad files."""
@@ -170,8 +170,9 @@ def run_command(
                                              show_default=False)] = None,
     no_prefect: Annotated[bool, typer.Option("--no-prefect", help="Run the pipeline without Prefect.")] = False,
     label: Annotated[str | None, typer.Option("--label", help="Free text stored with the run.")] = None,
-    batch: Annotated[int, typer.Option("--batch", min=1, help="Solves per Prefect evaluate task (big networks: "
-                                       "e.g. 10; a crash then re-solves whole batches).")] = 1,
+    batch: Annotated[int | None, typer.Option("--batch", min=1, help="Solves per Prefect evaluate task (default: "
+                                              "1 for small networks, 100 over the local cores above 400 solves; "
+                                              "a crash then re-solves whole batches).")] = None,
 ) -> None:
     """Rank a network's hotspots: ingest, map, solve every section x traffic class, store,
     write the MCAP/Rerun recordings; prints the top-10 and the recordings' paths."""

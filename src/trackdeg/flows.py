@@ -51,6 +51,11 @@ from trackdeg.sections import Section
 #: numpy kernels release the GIL for part of each solve (measured speed-up in DEPLOYMENT.md).
 LOCAL_WORKERS = 2
 
+#: Above this many solves the flow batches them (AUTO_BATCH_SIZE per task, each batch over
+#: LOCAL_WORKERS processes): Prefect's per-task overhead (~50-100 ms measured) exceeds a solve.
+AUTO_BATCH_THRESHOLD = 400
+AUTO_BATCH_SIZE = 100
+
 #: The flow's default task runner.
 LOCAL_TASK_RUNNER = ThreadPoolTaskRunner(max_workers=LOCAL_WORKERS)
 
@@ -121,10 +126,11 @@ def evaluation_batch_cache_key(context: TaskRunContext | None, parameters: dict[
 
 @task(name="evaluate-batch", cache_key_fn=evaluation_batch_cache_key, persist_result=True,
       task_run_name="evaluate-batch from {jobs[0][0].key}")
-def evaluate_batch_task(jobs: list[tuple[Section, TrafficClass]]) -> list[pipeline.EvaluationOutcome]:
+def evaluate_batch_task(jobs: list[tuple[Section, TrafficClass]], workers: int = 1) -> list[pipeline.EvaluationOutcome]:
     """Several solves in one task run (``batch_size`` > 1: less Prefect overhead per solve on big
-    networks; a crash then re-solves whole unfinished batches)."""
-    return [pipeline.evaluate_section(s, t) for s, t in jobs]
+    networks; a crash then re-solves whole unfinished batches), over ``workers`` local processes
+    (:func:`trackdeg.pipeline.solve_batch`; 1 on Dask workers)."""
+    return pipeline.solve_batch(jobs, workers)
 
 
 @task(name="store", retries=STORE_RETRIES, retry_delay_seconds=STORE_RETRY_DELAYS_S, cache_policy=NO_CACHE)
@@ -197,13 +203,15 @@ def _collect(futures: Sequence[PrefectFuture[Any]], sizes: Sequence[int] | None 
 
 
 def _evaluate(jobs: list[tuple[Section, TrafficClass]], dask_address: str | None,
-              batch_size: int = 1) -> list[pipeline.EvaluationOutcome]:
+              batch_size: int | None = None) -> list[pipeline.EvaluationOutcome]:
     if not jobs:
         return []
+    if batch_size is None:
+        batch_size = AUTO_BATCH_SIZE if dask_address is None and len(jobs) > AUTO_BATCH_THRESHOLD else 1
     if batch_size > 1:
         batches = [jobs[i:i + batch_size] for i in range(0, len(jobs), batch_size)]
         if dask_address is None:
-            futures = evaluate_batch_task.map([quote(b) for b in batches])
+            futures = evaluate_batch_task.map([quote(b) for b in batches], workers=LOCAL_WORKERS)
             results = _collect(futures, [len(b) for b in batches])
         else:
             results = _on_dask(evaluate_batch_task, [{"jobs": b} for b in batches], dask_address,
@@ -233,7 +241,7 @@ def _on_dask(the_task: Any, parameters: list[dict[str, Any]], dask_address: str,
 @flow(name="rank-network", task_runner=LOCAL_TASK_RUNNER, log_prints=False)
 def rank_network(profile: str, operations: str, db_url: str | None = None, out_dir: str = "out",
                  dask_address: str | None = None, mode: str = "idealised", recordings: bool = True,
-                 label: str | None = None, batch_size: int = 1) -> pipeline.NetworkResult:
+                 label: str | None = None, batch_size: int | None = None) -> pipeline.NetworkResult:
     """Rank a network's hotspots: ingest and map, evaluate every section x traffic class,
     store atomically, write the MCAP/Rerun recordings, publish the ranking artifact.
 
@@ -254,9 +262,10 @@ def rank_network(profile: str, operations: str, db_url: str | None = None, out_d
         Write the recordings.
     label : str, optional
         Free text stored with the run.
-    batch_size : int
-        Solves per evaluate task: 1 (default) maps one task per section x traffic class;
-        more cuts Prefect's per-task overhead on big networks (the cache then holds batches).
+    batch_size : int, optional
+        Solves per evaluate task: 1 maps one task per section x traffic class; more cuts
+        Prefect's per-task overhead and runs each batch over the local cores (the cache then
+        holds batches). Default: 1 up to AUTO_BATCH_THRESHOLD solves, AUTO_BATCH_SIZE above.
     """
     from trackdeg.settings import get_settings
 

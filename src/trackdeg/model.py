@@ -813,8 +813,10 @@ def _uniform_settings(settings: SolverSettings, nh: int) -> SolverSettings:
 
 
 def clear_caches() -> None:
-    """Forget cached uniform-track energies (benchmarks measure cold solves)."""
+    """Forget cached uniform-track energies and network section lengths (benchmarks measure
+    cold solves)."""
     _uniform_energy_cached.cache_clear()
+    _network_lengths.cache_clear()
 
 
 def solve(
@@ -951,9 +953,13 @@ def solve(
 
 
 def _initial_lengths(speed: float) -> tuple[int, int]:
-    """A first guess of N1, N3 [-]: the wake behind a defect lengthens with speed."""
-    kmh = speed * 3.6
-    return 5, 10 + int(math.ceil(round(kmh, 6) / 20.0))  # round: 300/3.6*3.6 is not 300
+    """A generous trial N1, N3 [-]: the wake behind a defect lengthens with speed."""
+    kmh = round(speed * 3.6, 6)  # round: 300/3.6*3.6 is not 300
+    return 10, 15 + int(math.ceil(kmh / 6.0))
+
+
+#: Largest period the calibration will propose [supports].
+MAX_CALIBRATED_SUPPORTS = 241
 
 
 def calibrate_section_lengths(
@@ -967,49 +973,115 @@ def calibrate_section_lengths(
     damping_model: DampingModel = "constant_ratio",
     tolerance: float = 0.005,
     settings: SolverSettings | None = None,
-    max_iterations: int = 10,
+    max_iterations: int = 6,
 ) -> tuple[int, int]:
     """N1 and N3 [-] for a hotspot of degraded supports with stiffness ratios ``ratios``.
 
     The convergence criterion of §3.2 in [1]: the influence of the non-uniformity has
     vanished at both extremities of the period, i.e. E at the first and the last support is
-    within ``tolerance`` of the uniform-track value (here half of it, as a margin for the
-    solve that follows at possibly more harmonics) (at the end: the last two supports, as
-    the wake oscillates and can cross the uniform level). Starting from
-    :func:`_initial_lengths`, N3 grows (x1.4) while the last supports fail, then N1 (x1.4)
-    and N3 (x1.2) while the first one fails (it sees the previous period's wake too).
-    Raises :class:`ConvergenceWarning` and returns the last lengths if ``max_iterations``
-    does not suffice.
+    within ``tolerance`` of the uniform-track value. Here half of it (a margin for a final
+    solve at more harmonics), and read off one long trial period: the influence extends
+    upstream to the farthest support before the defect, and downstream to the farthest one
+    after it, that is off the uniform value by more than that; N1 and N3 reach one support
+    beyond (the wake oscillates, so it is its farthest excursion that counts, not the last
+    support). The trial period (:func:`_initial_lengths`) grows x1.5 until its own ends are
+    clean; the chosen lengths are then verified by a solve. Warns (ConvergenceWarning) and
+    returns the best lengths found if ``max_iterations`` trials or MAX_CALIBRATED_SUPPORTS do
+    not suffice.
     """
     settings = settings or SolverSettings(harmonics=1, tolerance=tolerance, histories=False)
-    n1, n3 = _initial_lengths(speed)
+    ratios = [float(r) for r in ratios]
+    n2 = len(ratios)
+    target = 0.5 * tolerance
     base = Track(rail, sleeper_spacing, (nominal,), nominal)
     e_uni = uniform_energy(base, wheel, speed, _uniform_settings(settings, settings.harmonics or 1))
-    for _ in range(max_iterations):
+
+    def deviation(n1: int, n3: int) -> np.ndarray:
         track = hotspot_track(rail, nominal, ratios, n1, n3, sleeper_spacing, damping_model)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)
             energy = solve(track, wheel, speed, settings, _with_uniform=False).energy
-        # half the tolerance: the solve that follows may use more harmonics, which moves the
-        # end supports by up to ~0.1 %, and must still pass the same criterion
-        dev = np.abs(energy - e_uni) / (0.5 * e_uni)
-        # the last two supports, not one: the wake oscillates (wavelength ~3 sleepers at
-        # 300 km/h) and can cross the uniform level at the last support while it is still off
-        if dev[-2:].max() > tolerance:
-            n3 = int(math.ceil(1.4 * n3))
-        elif dev[0] > tolerance:
-            # the first supports see both the defect ahead and the previous period's wake
-            n1 = int(math.ceil(1.4 * n1))
-            n3 = int(math.ceil(1.2 * n3))
-        else:
+        return np.abs(energy - e_uni) / e_uni
+
+    # 1. a trial period long enough that its own ends are clean
+    t1, t3 = _initial_lengths(speed)
+    for _ in range(max_iterations):
+        dev = deviation(t1, t3)
+        if dev[0] <= target and dev[-1] <= target:
+            break
+        if t1 + t3 + n2 >= MAX_CALIBRATED_SUPPORTS:
+            warnings.warn(
+                f"N1/N3 calibration did not converge at {speed * 3.6:.0f} km/h within "
+                f"{MAX_CALIBRATED_SUPPORTS} supports; using N1={t1}, N3={t3}",
+                ConvergenceWarning,
+                stacklevel=2,
+            )
+            return t1, t3
+        t1 = int(math.ceil(1.5 * t1))
+        t3 = min(int(math.ceil(1.5 * t3)), MAX_CALIBRATED_SUPPORTS - n2 - t1)
+    # 2. the influence's extents read off it: one clean support beyond the farthest excursion
+    off_up = np.flatnonzero(dev[:t1] > target)
+    off_down = np.flatnonzero(dev[t1 + n2 :] > target)
+    n1 = max(2, t1 - int(off_up[0]) + 1) if off_up.size else 2
+    n3 = max(3, int(off_down[-1]) + 2) if off_down.size else 3
+    # 3. verified on the short period (the periodic images now overlap a little)
+    for _ in range(8):
+        if n1 >= t1 and n3 >= t3:
+            break
+        end = deviation(n1, n3)
+        if end[0] <= target and end[-1] <= target:
             return n1, n3
-    warnings.warn(
-        f"N1/N3 calibration did not converge in {max_iterations} steps at {speed * 3.6:.0f} km/h; "
-        f"using N1={n1}, N3={n3}",
-        ConvergenceWarning,
-        stacklevel=2,
-    )
-    return n1, n3
+        if end[-1] > target:
+            n3 = min(int(math.ceil(1.2 * n3)) + 1, t3)
+        if end[0] > target:
+            n1 = min(n1 + 1 + n1 // 4, t1)
+    return t1, t3
+
+
+def _quantise_down(value: float, step: float) -> float:
+    """``value`` rounded down to a relative (log-scale) grid of ratio 1 + step (a softer
+    subgrade has the longer wake, so rounding down is the conservative side)."""
+    return float(math.exp(math.floor(math.log(value) / math.log1p(step) + 1e-9) * math.log1p(step)))
+
+
+@functools.lru_cache(maxsize=65536)
+def _network_lengths(
+    rail: Rail, nominal: Support, ratios: tuple[float, ...], wheel: Wheel, speed: float, sleeper_spacing: float,
+    damping_model: DampingModel, tolerance: float,
+) -> tuple[int, int]:
+    return calibrate_section_lengths(rail, nominal, ratios, wheel, speed, sleeper_spacing=sleeper_spacing,
+                                     damping_model=damping_model, tolerance=tolerance)
+
+
+def network_section_lengths(
+    rail: Rail,
+    nominal: Support,
+    ratios: Sequence[float],
+    wheel: Wheel,
+    speed: float,
+    *,
+    sleeper_spacing: float,
+    damping_model: DampingModel = "constant_ratio",
+    tolerance: float = 0.005,
+) -> tuple[int, int]:
+    """:func:`calibrate_section_lengths` for the thousands of hotspots of a network, cached on
+    a quantised key: the nominal ballast stiffness rounded down on a 20 % grid, the hotspot as N2 supports
+    all at its smallest r rounded down to 0.1 (the most severe support sets the longest wake),
+    the speed rounded up to 20 km/h. The lengths are then those of a slightly more severe
+    hotspot at a slightly higher speed; :func:`solve`'s own end check verifies them when the
+    section is evaluated (converged=False and a warning if they do not hold)."""
+    def sig3(x: float) -> float:
+        return float(f"{x:.3g}")
+
+    kb = _quantise_down(nominal.ballast_stiffness, 0.20) if nominal.ballast_stiffness > 0 else 0.0
+    damping_ratio = nominal.ballast_damping / nominal.ballast_stiffness if nominal.ballast_stiffness > 0 else 0.0
+    # explicit rounding of everything else, so that float noise cannot defeat the cache
+    q_nominal = Support(sig3(nominal.pad_stiffness), sig3(nominal.pad_damping), sig3(nominal.sleeper_mass), kb,
+                        kb * sig3(damping_ratio))
+    r_min = min((float(r) for r in ratios), default=1.0)
+    q_ratios = (max(0.0, math.floor(r_min / 0.1 + 1e-9) * 0.1),) * len(ratios)
+    q_speed = math.ceil(round(speed * 3.6, 6) / 20.0) * 20.0 / 3.6
+    return _network_lengths(rail, q_nominal, q_ratios, wheel, q_speed, sleeper_spacing, damping_model, tolerance)
 
 
 def solve_hotspot(

@@ -343,7 +343,9 @@ def evaluate_section(section: Section, traffic: TrafficClass,
         sleepers=sleepers,
         chainage_m=chainage,
         energy_J=tuple(float(e) for e in energy),
-        dd_J=tuple(float(e) for e in energy - result.uniform_energy),
+        # DD_i = E_{i+1} - E_i (Eq. 45), with E_N = E_0: the period repeats, so the last support's
+        # difference is to the first support of the next period
+        dd_J=tuple(float(e) for e in np.roll(energy, -1) - energy),
         contact_force_time_s=tuple(float(x) for x in result.contact_force_time),
         contact_force_N=tuple(float(x) for x in result.contact_force),
         history_time_s=tuple(float(x) for x in result.history_time),
@@ -396,6 +398,40 @@ def solve_all(jobs: Sequence[tuple[Section, TrafficClass]], *, n_jobs: int = 1,
     from trackdeg.sweep import parallel_map
 
     return parallel_map(_solve_job, list(jobs), n_jobs, progress)
+
+
+_POOL: Any = None
+
+
+def _local_pool(workers: int) -> Any:
+    """One process pool per flow process, shared by every batch task (thread-safe). Workers
+    come from a ``forkserver``: forking the flow's own multi-threaded process (Prefect runs
+    threads) is not safe, spawning per batch is slow."""
+    global _POOL
+    import atexit
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from trackdeg.sweep import _init_worker
+
+    if _POOL is None or _POOL._max_workers != workers:
+        if _POOL is not None:
+            _POOL.shutdown()
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload(["trackdeg.pipeline"])
+        _POOL = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker)
+        atexit.register(_POOL.shutdown)
+    return _POOL
+
+
+def solve_batch(jobs: Sequence[tuple[Section, TrafficClass]], n_jobs: int = 1) -> list[EvaluationOutcome]:
+    """:func:`evaluate_section` of every job, in order, over ``n_jobs`` worker processes of a
+    pool that lives as long as this process (the flow's batch tasks share it)."""
+    jobs = list(jobs)
+    if n_jobs <= 1 or len(jobs) <= 1:
+        return [_solve_job(j) for j in jobs]
+    chunk = max(1, len(jobs) // (4 * n_jobs))
+    return list(_local_pool(n_jobs).map(_solve_job, jobs, chunksize=chunk))
 
 
 def _solve_on_dask(jobs: Sequence[tuple[Section, TrafficClass]], address: str | Any,

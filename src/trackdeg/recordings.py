@@ -354,8 +354,8 @@ def from_pipeline(
         ``sections`` (each with ``key``, ``direction`` and ``hotspot.line_id/track/first_sleeper/last_sleeper``).
     outcomes
         ``trackdeg.pipeline.EvaluationOutcome`` per solve (``section_key``, ``traffic``, ``speed_kmh``,
-        ..., ``energy_J``, ``contact_force_time_s``, ...). Their ``dd_J`` (E_i - E_uniform, the
-        store's per-support profile) is not used: the record's ``dd_J`` is DD_i = E_{i+1} - E_i (Eq. 45).
+        ..., ``energy_J``, ``contact_force_time_s``, ...). The record's ``dd_J`` is DD_i = E_{i+1} - E_i
+        (Eq. 45) over the N - 1 pairs inside the period (the store's profile adds the wrap-around pair).
     store_inputs
         ``trackdeg.pipeline.StoreInputs``: ``run`` (``started_at``, ``finished_at``, ``timings``),
         ``tracks``, ``hotspots`` and ``evaluations`` (ranked with the store's own

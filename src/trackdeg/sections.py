@@ -402,15 +402,15 @@ def nominal_support(profile: TrackProfile, hotspot: Hotspot,
 
 def default_lengths(ratios: list[float], speed_m_per_s: float, wheel: Wheel, rail: Rail,
                     nominal: Support, sleeper_spacing: float) -> tuple[int, int]:
-    """N1, N3 [-] from the solver's convergence calibration
-    (:func:`trackdeg.model.calibrate_section_lengths`, imported lazily; §3.2 in [1])."""
+    """N1, N3 [-] from the solver's convergence calibration, cached on a quantised key for
+    networks (:func:`trackdeg.model.network_section_lengths`, imported lazily; §3.2 in [1])."""
     try:
-        from trackdeg.model import calibrate_section_lengths
+        from trackdeg.model import network_section_lengths
     except ImportError as err:  # the solver is optional for ingest-only work
-        raise SectionError("N1/N3 need trackdeg.model.calibrate_section_lengths, which is not "
+        raise SectionError("N1/N3 need trackdeg.model.network_section_lengths, which is not "
                            "available; pass n1 and n3 explicitly") from err
-    n1, n3 = calibrate_section_lengths(rail, nominal, ratios, wheel, speed_m_per_s,
-                                       sleeper_spacing=sleeper_spacing)
+    n1, n3 = network_section_lengths(rail, nominal, ratios, wheel, speed_m_per_s,
+                                     sleeper_spacing=sleeper_spacing)
     return int(n1), int(n3)
 
 

@@ -299,7 +299,8 @@ class EvaluationInput:
     chainage_m : sequence of float
         Chainage of each support [m].
     energy_J, dd_J : sequences of float
-        E_i and DD_i = E_i - uniform_energy_J of each support [J].
+        E_i and DD_i = E_{i+1} - E_i of each support [J] (Eq. 45 of the paper, with E_N = E_0:
+        the period repeats, so the last entry is the difference to the next period's first support).
     """
 
     hotspot: str
