@@ -161,3 +161,19 @@ def test_dask_cluster_gives_the_same_ranking(network: dict[str, Path], local_run
         assert len(client.scheduler_info()["workers"]) == 2
     assert result.run_key == reference.run_key
     assert ranking_of(dask_url) == ranking_of(url)
+
+
+def test_too_short_section_is_lengthened_for_its_class(network: dict[str, Path]) -> None:
+    """Sections mapped with N1 = 2, N3 = 3 are far too short at speed (§3.2); the evaluation
+    lengthens them for the class it solves, and the outcome is converged with its own, longer
+    sleeper list."""
+    mapped = pipeline.load_and_map(network["profile"], network["operations"], n1=2, n3=3)
+    jobs = pipeline.evaluation_jobs(mapped)
+    section, traffic = max(jobs, key=lambda j: j[1].speed)
+    short = section.track.n_supports
+    out = pipeline.evaluate_section(section, traffic)
+    assert out.converged
+    assert len(out.sleepers) > short
+    degraded = [out.sleepers[i] for i in range(len(out.sleepers))
+                if section.hotspot.first_sleeper <= out.sleepers[i] <= section.hotspot.last_sleeper]
+    assert len(degraded) == section.hotspot.n_degraded

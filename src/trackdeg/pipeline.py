@@ -39,17 +39,20 @@ import math
 import shutil
 import tempfile
 import time
+import warnings
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from trackdeg.errors import ConvergenceWarning
 from trackdeg.ingest import TrackOperations, TrafficClass
 from trackdeg.mapping import NetworkMap, map_network
-from trackdeg.model import SOLVER_VERSION, SolverSettings, solve
+from trackdeg.model import SOLVER_VERSION, SolverSettings, network_section_lengths, solve
+from trackdeg.params import Track
 from trackdeg.sections import (
     DEFAULT_HALF_WINDOW,
     DEFAULT_MERGE_GAP,
@@ -305,6 +308,26 @@ def section_positions(section: Section) -> tuple[tuple[int, ...], tuple[float, .
     return tuple(int(s) for s in sleepers), tuple(round(float(c), 6) for c in chainage)
 
 
+def lengthened_section(section: Section, traffic: TrafficClass) -> Section | None:
+    """An ``idealised`` section whose period is too short (§3.2) under ``traffic``, with N1/N3
+    chosen again for that class (:func:`trackdeg.model.network_section_lengths`, at least 1.5x
+    the old ones if the calibration agrees with them) by adding nominal supports at both ends;
+    None for ``measured`` sections (their ends are measured, not nominal, supports)."""
+    t = section.track
+    if section.mode != "idealised" or not t.degraded or t.reference.ballast_stiffness <= 0:
+        return None
+    ref = t.reference
+    ratios = [t.supports[i].ballast_stiffness / ref.ballast_stiffness for i in t.degraded]
+    n1, n3 = network_section_lengths(t.rail, ref, ratios, traffic.wheel, traffic.speed,
+                                     sleeper_spacing=t.sleeper_spacing)
+    n1, n3 = max(n1, section.n1), max(n3, section.n3)
+    if (n1, n3) == (section.n1, section.n3):
+        n1, n3 = math.ceil(1.5 * n1), math.ceil(1.5 * n3)
+    supports = (ref,) * (n1 - section.n1) + t.supports + (ref,) * (n3 - section.n3)
+    track = Track(t.rail, t.sleeper_spacing, supports, ref, tuple(i + n1 - section.n1 for i in t.degraded))
+    return replace(section, n1=n1, n3=n3, track=track)
+
+
 def evaluate_section(section: Section, traffic: TrafficClass,
                      settings: SolverSettings = PIPELINE_SOLVER_SETTINGS) -> EvaluationOutcome:
     """Step 2, the unit of work: solve one section under one traffic class.
@@ -314,7 +337,18 @@ def evaluate_section(section: Section, traffic: TrafficClass,
     caller's business (``OPENBLAS_NUM_THREADS=1``).
     """
     t0 = time.perf_counter()
-    result = solve(section.track, traffic.wheel, traffic.speed, settings)
+    with warnings.catch_warnings():
+        # the outcome carries converged/error_estimate into the store; no warning per solve
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        result = solve(section.track, traffic.wheel, traffic.speed, settings)
+        end_dev = result.settings.get("end_deviation")
+        if end_dev is not None and end_dev > settings.tolerance:
+            # lengths chosen for the fastest class can be short for another class (the wake is
+            # longest near the wheel/track resonance, not always at the top speed)
+            longer = lengthened_section(section, traffic)
+            if longer is not None:
+                section = longer
+                result = solve(section.track, traffic.wheel, traffic.speed, settings)
     elapsed = time.perf_counter() - t0
     sleepers, chainage = section_positions(section)
     degraded = section.track.degraded
