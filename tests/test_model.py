@@ -18,6 +18,7 @@ from trackdeg.model import (
     indicators,
     receptance,
     solve,
+    solve_hotspot,
     support_dynamic_stiffness,
 )
 from trackdeg.params import NOMINAL_SUPPORT, RAIL_PROFILES, Rail, Support, Track, Wheel, hotspot_track
@@ -386,3 +387,11 @@ def test_energy_invariants_over_table1_ranges(
     assert abs(r.energy[0] / r.uniform_energy - 1) < 0.02
     u = solve(hotspot_track(RAIL, nominal, [1.0], 2, 3, spacing), WHEEL, speed_kmh * KMH, NH1)
     assert np.ptp(u.energy) / u.energy.mean() < 1e-9
+
+
+def test_solve_hotspot_chooses_lengths_that_meet_the_end_criterion() -> None:
+    r = solve_hotspot(RAIL, NOMINAL_SUPPORT, [0.5, 0.25], WHEEL, 200 * KMH, sleeper_spacing=0.6, settings=NH1)
+    n1, n3 = calibrate_section_lengths(RAIL, NOMINAL_SUPPORT, [0.5, 0.25], WHEEL, 200 * KMH, sleeper_spacing=0.6)
+    assert (r.settings["n1"], r.settings["n2"], r.settings["n3"]) == (n1, 2, n3)
+    assert r.converged
+    assert r.settings["end_deviation"] <= 0.005

@@ -81,11 +81,6 @@ class FrequencyMap:
         tau = np.asarray(tau, dtype=float)
         return np.where(tau <= 1.0, self.omega_c, self.omega_c / np.maximum(2.0 - tau, 1e-300) ** 2)
 
-    def tau(self, omega: np.ndarray) -> np.ndarray:
-        """Inverse map."""
-        omega = np.asarray(omega, dtype=float)
-        return np.where(omega <= self.omega_c, omega / self.omega_c, 2.0 - self.omega_c / np.maximum(omega, 1e-300))
-
 
 @dataclass(frozen=True)
 class Quadrature:
