@@ -406,7 +406,7 @@ def test_crlf_line_endings_and_trailing_blank_lines(tmp_path: Path) -> None:
     assert data["row"].tolist() == [2, 3, 4]
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=60, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.one_of(st.floats(-10.0, 3000.0), st.floats(1e3, 1e10)))
 def test_schema_is_the_truth_for_stiffness(tmp_path: Path, value: float) -> None:
     """A row passes the column checks exactly when the JSON Schema accepts it."""

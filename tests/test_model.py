@@ -4,6 +4,7 @@ the dense (direct) method."""
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -365,7 +366,7 @@ def test_histories_carry_the_energy(speed_kmh: float) -> None:
     assert peak[7] > 1.4 * np.median(peak)
 
 
-@settings(max_examples=12, deadline=None)
+@settings(max_examples=12, deadline=None, derandomize=True)
 @given(
     pad=st.floats(30e6, 1000e6),
     ballast=st.floats(30e6, 200e6),
@@ -381,7 +382,11 @@ def test_energy_invariants_over_table1_ranges(
     of a generous period are back near the uniform value."""
     nominal = Support(pad, 30e3, mass, ballast, ballast * 55e3 / 50e6)
     track = hotspot_track(RAIL, nominal, [ratio], 6, 30, spacing)
-    r = solve(track, WHEEL, speed_kmh * KMH, NH1)
+    with warnings.catch_warnings():
+        # a fixed 6 + 30 period can be a little short at the range's corners (§3.2 flag, tested
+        # elsewhere); the invariants below hold regardless
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        r = solve(track, WHEEL, speed_kmh * KMH, NH1)
     assert np.all(np.isfinite(r.energy))
     assert np.all(r.energy > 0)
     assert abs(r.energy[0] / r.uniform_energy - 1) < 0.02

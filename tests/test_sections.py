@@ -295,7 +295,7 @@ def test_summary_and_section_keys_for_the_store() -> None:
     assert (up.key, down.key) == ("A/1/101-101/up", "A/1/101-101/down")
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(st.lists(st.floats(0.0, 1.5), min_size=1, max_size=60), st.integers(0, 5))
 def test_detection_invariants(r: list[float], gap: int) -> None:
     """Every degraded sleeper lies in exactly one hotspot; hotspots start and end degraded and

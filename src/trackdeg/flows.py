@@ -97,7 +97,8 @@ def evaluation_task_cache_key(context: TaskRunContext | None, parameters: dict[s
 def ingest_task(profile: str, operations: str, mapping: dict[str, Any]) -> pipeline.MappedNetwork:
     """Validate, ingest and map the network (raises InputError on bad files)."""
     logger = get_run_logger()
-    mapped = pipeline.load_and_map(profile, operations, **mapping)
+    # N1/N3 calibrations over the local cores (the flow process's shared pool)
+    mapped = pipeline.load_and_map(profile, operations, mapper=pipeline.local_mapper(LOCAL_WORKERS), **mapping)
     net = mapped.network
     logger.info("mapped %d track(s), %d profile rows, %d section(s) in %.2f s (+ %.2f s profiles)",
                 len(net.summaries), net.n_rows, len(net.sections), mapped.timings["map_s"],

@@ -40,7 +40,7 @@ from __future__ import annotations
 import functools
 import math
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -816,7 +816,7 @@ def clear_caches() -> None:
     """Forget cached uniform-track energies and network section lengths (benchmarks measure
     cold solves)."""
     _uniform_energy_cached.cache_clear()
-    _network_lengths.cache_clear()
+    _NETWORK_LENGTHS.clear()
 
 
 def solve(
@@ -1044,13 +1044,54 @@ def _quantise_down(value: float, step: float) -> float:
     return float(math.exp(math.floor(math.log(value) / math.log1p(step) + 1e-9) * math.log1p(step)))
 
 
-@functools.lru_cache(maxsize=65536)
-def _network_lengths(
-    rail: Rail, nominal: Support, ratios: tuple[float, ...], wheel: Wheel, speed: float, sleeper_spacing: float,
-    damping_model: DampingModel, tolerance: float,
-) -> tuple[int, int]:
-    return calibrate_section_lengths(rail, nominal, ratios, wheel, speed, sleeper_spacing=sleeper_spacing,
+#: Network section lengths already calibrated, by quantised key (:func:`network_lengths_key`).
+_NETWORK_LENGTHS: dict[tuple, tuple[int, int]] = {}
+
+
+def network_lengths_key(
+    rail: Rail,
+    nominal: Support,
+    ratios: Sequence[float],
+    wheel: Wheel,
+    speed: float,
+    *,
+    sleeper_spacing: float,
+    damping_model: DampingModel = "constant_ratio",
+    tolerance: float = 0.005,
+) -> tuple:
+    """The quantised calibration key of :func:`network_section_lengths`: the nominal ballast
+    stiffness rounded down on a 20 % grid, the hotspot as N2 supports all at its smallest r
+    rounded down to 0.1 (the most severe support sets the longest wake), the speed rounded up to
+    20 km/h, everything else to 3 significant digits (so float noise cannot defeat the cache)."""
+
+    def sig3(x: float) -> float:
+        return float(f"{x:.3g}")
+
+    kb = _quantise_down(nominal.ballast_stiffness, 0.20) if nominal.ballast_stiffness > 0 else 0.0
+    damping_ratio = nominal.ballast_damping / nominal.ballast_stiffness if nominal.ballast_stiffness > 0 else 0.0
+    q_nominal = Support(sig3(nominal.pad_stiffness), sig3(nominal.pad_damping), sig3(nominal.sleeper_mass), kb,
+                        kb * sig3(damping_ratio))
+    r_min = min((float(r) for r in ratios), default=1.0)
+    q_ratios = (max(0.0, math.floor(r_min / 0.1 + 1e-9) * 0.1),) * len(ratios)
+    q_speed = math.ceil(round(speed * 3.6, 6) / 20.0) * 20.0 / 3.6
+    return (rail, q_nominal, q_ratios, wheel, q_speed, sleeper_spacing, damping_model, tolerance)
+
+
+def lengths_for_key(key: tuple) -> tuple[int, int]:
+    """:func:`calibrate_section_lengths` of a :func:`network_lengths_key` (picklable, for pools)."""
+    rail, nominal, ratios, wheel, speed, spacing, damping_model, tolerance = key
+    return calibrate_section_lengths(rail, nominal, ratios, wheel, speed, sleeper_spacing=spacing,
                                      damping_model=damping_model, tolerance=tolerance)
+
+
+def prime_network_lengths(keys: Sequence[tuple], mapper: Callable | None = None) -> int:
+    """Calibrate the keys not yet known, with ``mapper(func, keys)`` (e.g. a process pool's or
+    a Dask client's map; default the builtin), and remember them; returns how many were new."""
+    missing = [k for k in dict.fromkeys(keys) if k not in _NETWORK_LENGTHS]
+    results = (mapper or map)(lengths_for_key, missing)
+    for k, v in zip(missing, results, strict=True):
+        _NETWORK_LENGTHS[k] = (int(v[0]), int(v[1]))
+    return len(missing)
 
 
 def network_section_lengths(
@@ -1065,23 +1106,15 @@ def network_section_lengths(
     tolerance: float = 0.005,
 ) -> tuple[int, int]:
     """:func:`calibrate_section_lengths` for the thousands of hotspots of a network, cached on
-    a quantised key: the nominal ballast stiffness rounded down on a 20 % grid, the hotspot as N2 supports
-    all at its smallest r rounded down to 0.1 (the most severe support sets the longest wake),
-    the speed rounded up to 20 km/h. The lengths are then those of a slightly more severe
-    hotspot at a slightly higher speed; :func:`solve`'s own end check verifies them when the
-    section is evaluated (converged=False and a warning if they do not hold)."""
-    def sig3(x: float) -> float:
-        return float(f"{x:.3g}")
-
-    kb = _quantise_down(nominal.ballast_stiffness, 0.20) if nominal.ballast_stiffness > 0 else 0.0
-    damping_ratio = nominal.ballast_damping / nominal.ballast_stiffness if nominal.ballast_stiffness > 0 else 0.0
-    # explicit rounding of everything else, so that float noise cannot defeat the cache
-    q_nominal = Support(sig3(nominal.pad_stiffness), sig3(nominal.pad_damping), sig3(nominal.sleeper_mass), kb,
-                        kb * sig3(damping_ratio))
-    r_min = min((float(r) for r in ratios), default=1.0)
-    q_ratios = (max(0.0, math.floor(r_min / 0.1 + 1e-9) * 0.1),) * len(ratios)
-    q_speed = math.ceil(round(speed * 3.6, 6) / 20.0) * 20.0 / 3.6
-    return _network_lengths(rail, q_nominal, q_ratios, wheel, q_speed, sleeper_spacing, damping_model, tolerance)
+    the quantised :func:`network_lengths_key`. The lengths are then those of a slightly more
+    severe hotspot at a slightly higher speed; :func:`solve`'s own end check verifies them when
+    the section is evaluated (converged=False and a warning if they do not hold).
+    :func:`prime_network_lengths` fills the cache in parallel beforehand."""
+    key = network_lengths_key(rail, nominal, ratios, wheel, speed, sleeper_spacing=sleeper_spacing,
+                              damping_model=damping_model, tolerance=tolerance)
+    if key not in _NETWORK_LENGTHS:
+        _NETWORK_LENGTHS[key] = lengths_for_key(key)
+    return _NETWORK_LENGTHS[key]
 
 
 def solve_hotspot(

@@ -51,7 +51,14 @@ import numpy as np
 from trackdeg.errors import ConvergenceWarning
 from trackdeg.ingest import TrackOperations, TrafficClass
 from trackdeg.mapping import NetworkMap, map_network
-from trackdeg.model import SOLVER_VERSION, SolverSettings, network_section_lengths, solve
+from trackdeg.model import (
+    SOLVER_VERSION,
+    SolverSettings,
+    network_lengths_key,
+    network_section_lengths,
+    prime_network_lengths,
+    solve,
+)
 from trackdeg.params import Track
 from trackdeg.sections import (
     DEFAULT_HALF_WINDOW,
@@ -194,13 +201,27 @@ def track_profiles(profile_path: str | Path, operations: dict[tuple[str, str], T
 def load_and_map(profile_path: str | Path, operations_path: str | Path, *, mode: str = "idealised",
                  half_window: int = DEFAULT_HALF_WINDOW, threshold: float = DEFAULT_THRESHOLD,
                  merge_gap: int = DEFAULT_MERGE_GAP, n1: int | None = None,
-                 n3: int | None = None) -> MappedNetwork:
+                 n3: int | None = None, mapper: Callable[..., Iterable[Any]] | None = None) -> MappedNetwork:
     """Step 1: validate, ingest and map both files to sections.
 
-    Raises :class:`~trackdeg.ingest_errors.InputError` (every problem with file, row and
+    With N1/N3 left to the calibration, a first cheap pass only collects every hotspot's
+    calibration key; the keys are calibrated with ``mapper(func, keys)`` (a process pool's or a
+    Dask client's map: they are independent) before the real pass, which then finds them all
+    cached. Raises :class:`~trackdeg.ingest_errors.InputError` (every problem with file, row and
     column) before anything is computed or written.
     """
     t0 = time.perf_counter()
+    if mapper is not None and (n1 is None or n3 is None):
+        keys: list[tuple] = []
+
+        def record(ratios: list[float], speed: float, wheel: Any, rail: Any, nominal: Any,
+                   sleeper_spacing: float) -> tuple[int, int]:
+            keys.append(network_lengths_key(rail, nominal, ratios, wheel, speed, sleeper_spacing=sleeper_spacing))
+            return 2, 3  # placeholder lengths: this pass's sections are thrown away
+
+        map_network(profile_path, operations_path, mode=mode, half_window=half_window, threshold=threshold,
+                    merge_gap=merge_gap, lengths=record)
+        prime_network_lengths(keys, mapper)
     network = map_network(profile_path, operations_path, mode=mode, half_window=half_window,
                           threshold=threshold, merge_gap=merge_gap, n1=n1, n3=n3)
     t1 = time.perf_counter()
@@ -458,6 +479,38 @@ def _local_pool(workers: int) -> Any:
     return _POOL
 
 
+def local_mapper(n_jobs: int) -> Callable[..., list[Any]]:
+    """``mapper(func, items)`` over this process's shared pool of ``n_jobs`` workers."""
+
+    def mapper(func: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
+        items = list(items)
+        if n_jobs <= 1 or len(items) <= 1:
+            return [func(x) for x in items]
+        return list(_local_pool(n_jobs).map(func, items, chunksize=max(1, len(items) // (4 * n_jobs))))
+
+    return mapper
+
+
+def dask_mapper(address: str | Any) -> Callable[..., list[Any]]:
+    """``mapper(func, items)`` on a Dask cluster (an address or a ``distributed.Client``)."""
+
+    def mapper(func: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
+        from distributed import Client
+
+        items = list(items)
+        if not items:
+            return []
+        own = not isinstance(address, Client)
+        client = Client(address) if own else address
+        try:
+            return client.gather(client.map(func, items, pure=False))
+        finally:
+            if own:
+                client.close()
+
+    return mapper
+
+
 def solve_batch(jobs: Sequence[tuple[Section, TrafficClass]], n_jobs: int = 1) -> list[EvaluationOutcome]:
     """:func:`evaluate_section` of every job, in order, over ``n_jobs`` worker processes of a
     pool that lives as long as this process (the flow's batch tasks share it)."""
@@ -705,7 +758,9 @@ def evaluate_network(profile: str | Path, operations: str | Path, db_url: str | 
     """
     started = datetime.now(UTC)
     t0 = time.perf_counter()
-    mapped = load_and_map(profile, operations, **mapping)
+    # the N1/N3 calibrations are independent: on the cluster or the local processes too
+    mapper = dask_mapper(dask_address) if dask_address is not None else local_mapper(jobs)
+    mapped = load_and_map(profile, operations, mapper=mapper, **mapping)
     jobs_list = evaluation_jobs(mapped)
     if on_total:
         on_total(len(jobs_list))
