@@ -60,16 +60,20 @@ class Case:
     wheel: Wheel
     speed: float
     settings: SolverSettings
-    n1_chosen: bool = False
     ratios: tuple[float, ...] | None = None  # None: a measured period (support_stiffness list)
     n1: int | None = None  # as given in the file (None: chosen by convergence)
     n3: int | None = None
     damping_model: str = "constant_ratio"
 
+    @property
+    def n1_chosen(self) -> bool:
+        """Whether the file left N1 or N3 to the convergence criterion (hotspot cases only)."""
+        return self.ratios is not None and (self.n1 is None or self.n3 is None)
+
     def track_at(self, speed: float) -> Track:
         """The period for ``speed`` [m/s]: N1/N3 that the file left open are chosen again by
         the convergence criterion at that speed (the wake lengthens with speed)."""
-        if self.ratios is None or not self.n1_chosen or not self.ratios:
+        if not self.n1_chosen or not self.ratios:
             return self.track
         t = self.track
         c1, c3 = calibrate_section_lengths(
@@ -206,7 +210,7 @@ def parse_case(data: Any, source: str = "<case>") -> Case:
         if not ratios and n1 + n3 == 0:
             n1 = 1
         track = hotspot_track(rail, nominal, ratios, n1, n3, spacing, damping_model)
-        return Case(track, wheel, speed, settings, chosen, tuple(ratios), section.get("n1"), section.get("n3"),
+        return Case(track, wheel, speed, settings, tuple(ratios), section.get("n1"), section.get("n3"),
                     damping_model)
     except ParameterError as exc:
         raise CaseFileError(source, PARAMETER_KEYS.get(exc.parameter, exc.parameter), exc.problem) from exc

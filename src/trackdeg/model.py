@@ -77,6 +77,20 @@ def rail_dynamic_stiffness(rail: Rail, wavenumber: np.ndarray, omega: np.ndarray
     return kag * k2 * bend / (kag + bend) - rail.mass_per_length * om2
 
 
+def _pad_and_ground(
+    pad_stiffness: np.ndarray,
+    pad_damping: np.ndarray,
+    sleeper_mass: np.ndarray,
+    ballast_stiffness: np.ndarray,
+    ballast_damping: np.ndarray,
+    omega: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The pad's dynamic stiffness j w c_p + k_p and the sleeper-on-ballast one
+    -w^2 M_s + j w c_b + k_b [N/m] (the factors of Eqs. 21 and 41)."""
+    jw = 1j * omega
+    return jw * pad_damping + pad_stiffness, -(omega**2) * sleeper_mass + jw * ballast_damping + ballast_stiffness
+
+
 def support_dynamic_stiffness(
     pad_stiffness: np.ndarray,
     pad_damping: np.ndarray,
@@ -91,9 +105,7 @@ def support_dynamic_stiffness(
 
     Arrays broadcast; ``omega`` [rad/s].
     """
-    jw = 1j * omega
-    pad = jw * pad_damping + pad_stiffness
-    ground = -(omega**2) * sleeper_mass + jw * ballast_damping + ballast_stiffness
+    pad, ground = _pad_and_ground(pad_stiffness, pad_damping, sleeper_mass, ballast_stiffness, ballast_damping, omega)
     return pad * ground / (pad + ground)
 
 
@@ -109,9 +121,8 @@ def sleeper_transfer(
 
         T = (j w c_p + k_p) / (-w^2 M_s + j w (c_p + c_b) + k_p + k_b).
     """
-    jw = 1j * omega
-    pad = jw * pad_damping + pad_stiffness
-    return pad / (pad - (omega**2) * sleeper_mass + jw * ballast_damping + ballast_stiffness)
+    pad, ground = _pad_and_ground(pad_stiffness, pad_damping, sleeper_mass, ballast_stiffness, ballast_damping, omega)
+    return pad / (pad + ground)
 
 
 def _support_arrays(supports: Sequence[Support]) -> tuple[np.ndarray, ...]:
