@@ -98,6 +98,11 @@ def test_evaluate_section_is_pure_and_picklable(network: dict[str, Path]) -> Non
     a = pipeline.evaluate_section(section, traffic)
     b = pickle.loads(pickle.dumps(pipeline.evaluate_section(*pickle.loads(pickle.dumps((section, traffic))))))
     assert replace(a, solve_s=0.0) == replace(b, solve_s=0.0)
+    assert replace(a, solve_s=0.0) != replace(b, solve_s=0.0, energy_J=2 * a.energy_J)
+    # compact, read-only arrays, also after a trip through pickle (worker processes, the cache)
+    for out in (a, b):
+        assert out.history_time_s.dtype == np.float64 and out.sleepers.dtype == np.int64
+        assert not out.rail_displacement_m.flags.writeable and not out.energy_J.flags.writeable
     n = section.track.n_supports
     assert len(a.energy_J) == len(a.dd_J) == len(a.sleepers) == len(a.chainage_m) == n
     # DD_i = E_{i+1} - E_i (Eq. 45), the last one to the next period's first support (E_N = E_0)
@@ -177,3 +182,16 @@ def test_too_short_section_is_lengthened_for_its_class(network: dict[str, Path])
     degraded = [out.sleepers[i] for i in range(len(out.sleepers))
                 if section.hotspot.first_sleeper <= out.sleepers[i] <= section.hotspot.last_sleeper]
     assert len(degraded) == section.hotspot.n_degraded
+
+
+def test_local_pool_is_released_and_restarts() -> None:
+    """The flow hands its worker processes back after the solves; the next run gets a new pool."""
+    mapper = pipeline.local_mapper(2)
+    assert mapper(abs, [-1, -2, -3]) == [1, 2, 3]
+    pool = pipeline._POOL
+    assert pool is not None
+    pipeline.release_local_pool()
+    assert pipeline._POOL is None
+    assert mapper(abs, [-4, -5]) == [4, 5]
+    assert pipeline._POOL is not None and pipeline._POOL is not pool
+    pipeline.release_local_pool()

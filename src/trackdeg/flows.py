@@ -279,6 +279,7 @@ def rank_network(profile: str, operations: str, db_url: str | None = None, out_d
     _report("total", len(jobs))
     t1 = time.perf_counter()
     outcomes = _evaluate(jobs, dask_address, batch_size)
+    pipeline.release_local_pool()  # its workers' memory is not needed for the store and recordings
     t2 = time.perf_counter()
     logger.info("evaluated %d section x traffic class(es) in %.2f s (%.1f per s)", len(outcomes), t2 - t1,
                 len(outcomes) / max(t2 - t1, 1e-9))

@@ -34,14 +34,16 @@ Units: SI inside (m, m/s, N, J); the store's and recordings' field names carry t
 
 from __future__ import annotations
 
+import atexit
 import hashlib
 import math
 import shutil
 import tempfile
+import threading
 import time
 import warnings
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -240,7 +242,7 @@ def load_and_map(profile_path: str | Path, operations_path: str | Path, *, mode:
 # --------------------------------------------------------------------------------------
 # Step 2: evaluate
 # --------------------------------------------------------------------------------------
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class EvaluationOutcome:
     """One section under one traffic class: the store's evaluation fields plus the histories
     the recordings replay. Every sequence is in the direction of travel (index 0 = first
@@ -260,22 +262,26 @@ class EvaluationOutcome:
     converged : bool
     error_estimate : float
         The solver's estimated relative error [-].
-    sleepers : tuple of int
+    sleepers : ndarray of int64
         Sleeper number of each support (the nominal N1/N3 supports of an idealised section
         are numbered as the real sleepers at their position).
-    chainage_m : tuple of float
+    chainage_m : ndarray of float64
         Chainage of each support [m].
-    energy_J : tuple of float
+    energy_J : ndarray of float64
         E_i [J].
-    dd_J : tuple of float
-        E_i - uniform_energy_J per support [J] (the store's per-support DD profile; the
-        solver's DD_i = E_{i+1} - E_i gives ``mdd_J``).
-    contact_force_time_s, contact_force_N : tuple of float
+    dd_J : ndarray of float64
+        DD_i = E_{i+1} - E_i per support [J] (Eq. 45, with E_N = E_0: the store's
+        per-support DD profile; its largest magnitude inside the period is ``mdd_J``).
+    contact_force_time_s, contact_force_N : ndarray of float64
         Contact force over one period [s, N] (negative = compression).
-    history_time_s : tuple of float
+    history_time_s : ndarray of float64
         Time relative to the wheel passing the degraded support [s].
-    rail_displacement_m, sleeper_displacement_m : tuple of float
+    rail_displacement_m, sleeper_displacement_m : ndarray of float64
         Rail and sleeper displacement at the softest degraded support [m], positive down.
+
+    The profiles and histories are read-only numpy arrays, not tuples of Python floats: a
+    1,000 km network holds ~10,000 outcomes at once, and 770 boxed floats each cost ~19 kB
+    more than the same values in an array. Equality compares the arrays' values.
     degraded_index : int
         Index of that support in the profile lists.
     solve_s : float
@@ -296,17 +302,44 @@ class EvaluationOutcome:
     uniform_energy_J: float
     converged: bool
     error_estimate: float
-    sleepers: tuple[int, ...]
-    chainage_m: tuple[float, ...]
-    energy_J: tuple[float, ...]
-    dd_J: tuple[float, ...]
-    contact_force_time_s: tuple[float, ...]
-    contact_force_N: tuple[float, ...]
-    history_time_s: tuple[float, ...]
-    rail_displacement_m: tuple[float, ...]
-    sleeper_displacement_m: tuple[float, ...]
+    sleepers: np.ndarray
+    chainage_m: np.ndarray
+    energy_J: np.ndarray
+    dd_J: np.ndarray
+    contact_force_time_s: np.ndarray
+    contact_force_N: np.ndarray
+    history_time_s: np.ndarray
+    rail_displacement_m: np.ndarray
+    sleeper_displacement_m: np.ndarray
     degraded_index: int
     solve_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in _OUTCOME_ARRAYS:
+            dtype = np.int64 if name == "sleepers" else np.float64
+            arr = np.array(getattr(self, name), dtype=dtype)  # an own copy
+            arr.flags.writeable = False
+            object.__setattr__(self, name, arr)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, EvaluationOutcome):
+            return NotImplemented
+        return all(
+            np.array_equal(getattr(self, f.name), getattr(other, f.name)) if f.name in _OUTCOME_ARRAYS
+            else getattr(self, f.name) == getattr(other, f.name)
+            for f in fields(self))
+
+    __hash__ = None  # type: ignore[assignment]  # equal by value, holds arrays: not hashable
+
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        # through __init__, so an unpickled outcome's arrays are read-only again
+        return (type(self), tuple(getattr(self, f.name) for f in fields(self)))
+
+
+#: The array fields of :class:`EvaluationOutcome`.
+_OUTCOME_ARRAYS = frozenset({"sleepers", "chainage_m", "energy_J", "dd_J", "contact_force_time_s",
+                             "contact_force_N", "history_time_s", "rail_displacement_m",
+                             "sleeper_displacement_m"})
 
 
 def section_positions(section: Section) -> tuple[tuple[int, ...], tuple[float, ...]]:
@@ -397,15 +430,15 @@ def evaluate_section(section: Section, traffic: TrafficClass,
         error_estimate=float(result.error_estimate),
         sleepers=sleepers,
         chainage_m=chainage,
-        energy_J=tuple(float(e) for e in energy),
+        energy_J=energy,
         # DD_i = E_{i+1} - E_i (Eq. 45), with E_N = E_0: the period repeats, so the last support's
         # difference is to the first support of the next period
-        dd_J=tuple(float(e) for e in np.roll(energy, -1) - energy),
-        contact_force_time_s=tuple(float(x) for x in result.contact_force_time),
-        contact_force_N=tuple(float(x) for x in result.contact_force),
-        history_time_s=tuple(float(x) for x in result.history_time),
-        rail_displacement_m=tuple(float(x) for x in np.asarray(result.rail_displacement)[j]),
-        sleeper_displacement_m=tuple(float(x) for x in np.asarray(result.sleeper_displacement)[j]),
+        dd_J=np.roll(energy, -1) - energy,
+        contact_force_time_s=result.contact_force_time,
+        contact_force_N=result.contact_force,
+        history_time_s=result.history_time,
+        rail_displacement_m=np.asarray(result.rail_displacement)[j],
+        sleeper_displacement_m=np.asarray(result.sleeper_displacement)[j],
         degraded_index=int(j),
         solve_s=elapsed,
     )
@@ -456,27 +489,42 @@ def solve_all(jobs: Sequence[tuple[Section, TrafficClass]], *, n_jobs: int = 1,
 
 
 _POOL: Any = None
+_POOL_LOCK = threading.Lock()
 
 
 def _local_pool(workers: int) -> Any:
-    """One process pool per flow process, shared by every batch task (thread-safe). Workers
-    come from a ``forkserver``: forking the flow's own multi-threaded process (Prefect runs
-    threads) is not safe, spawning per batch is slow."""
+    """One process pool per flow process, shared by every batch task (created under a lock:
+    the flow's task threads ask for it concurrently). Workers come from a ``forkserver``:
+    forking the flow's own multi-threaded process (Prefect runs threads) is not safe,
+    spawning per batch is slow."""
     global _POOL
-    import atexit
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
     from trackdeg.sweep import _init_worker
 
-    if _POOL is None or _POOL._max_workers != workers:
+    with _POOL_LOCK:
+        if _POOL is None or _POOL._max_workers != workers:
+            if _POOL is not None:
+                _POOL.shutdown()
+            ctx = multiprocessing.get_context("forkserver")
+            ctx.set_forkserver_preload(["trackdeg.pipeline"])
+            _POOL = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker)
+        return _POOL
+
+
+def release_local_pool() -> None:
+    """Shut the shared pool's worker processes down (after a run's last solve: on a 1,000 km
+    network they hold ~300 MB each); the next :func:`local_mapper`/:func:`solve_batch` call
+    starts a new pool (~1 s)."""
+    global _POOL
+    with _POOL_LOCK:
         if _POOL is not None:
             _POOL.shutdown()
-        ctx = multiprocessing.get_context("forkserver")
-        ctx.set_forkserver_preload(["trackdeg.pipeline"])
-        _POOL = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker)
-        atexit.register(_POOL.shutdown)
-    return _POOL
+            _POOL = None
+
+
+atexit.register(release_local_pool)
 
 
 def local_mapper(n_jobs: int) -> Callable[..., list[Any]]:
@@ -766,6 +814,7 @@ def evaluate_network(profile: str | Path, operations: str | Path, db_url: str | 
         on_total(len(jobs_list))
     t1 = time.perf_counter()
     outcomes = solve_all(jobs_list, n_jobs=jobs, dask_address=dask_address, progress=progress)
+    release_local_pool()  # the calibration workers: not needed for the store and recordings
     t2 = time.perf_counter()
     timings = {**mapped.timings, "solve_s": t2 - t1}
     inputs = assemble_store_inputs(mapped, outcomes, started_at=started, timings=timings, label=label)

@@ -110,8 +110,11 @@ def _array(name: str, values: Any, dtype: type, ndim: int = 1) -> np.ndarray:
     arr = np.asarray(values, dtype=dtype)
     if arr.ndim != ndim:
         raise RecordingError(f"{name}: expected a {ndim}-D array, got shape {arr.shape}")
-    arr = arr.copy()
-    arr.flags.writeable = False
+    if arr.flags.writeable or not arr.flags.owndata:
+        # an own, read-only copy; a read-only array that owns its data (the pipeline's outcomes)
+        # is shared as it is: no copy of every history of a network
+        arr = arr.copy()
+        arr.flags.writeable = False
     return arr
 
 
