@@ -101,8 +101,10 @@ def test_evaluate_section_is_pure_and_picklable(network: dict[str, Path]) -> Non
     assert replace(a, solve_s=0.0) != replace(b, solve_s=0.0, energy_J=2 * a.energy_J)
     # compact, read-only arrays, also after a trip through pickle (worker processes, the cache)
     for out in (a, b):
-        assert out.history_time_s.dtype == np.float64 and out.sleepers.dtype == np.int64
-        assert not out.rail_displacement_m.flags.writeable and not out.energy_J.flags.writeable
+        assert out.history_time_s.dtype == np.float64
+        assert out.sleepers.dtype == np.int64
+        assert not out.rail_displacement_m.flags.writeable
+        assert not out.energy_J.flags.writeable
     n = section.track.n_supports
     assert len(a.energy_J) == len(a.dd_J) == len(a.sleepers) == len(a.chainage_m) == n
     # DD_i = E_{i+1} - E_i (Eq. 45), the last one to the next period's first support (E_N = E_0)
@@ -193,5 +195,6 @@ def test_local_pool_is_released_and_restarts() -> None:
     pipeline.release_local_pool()
     assert pipeline._POOL is None
     assert mapper(abs, [-4, -5]) == [4, 5]
-    assert pipeline._POOL is not None and pipeline._POOL is not pool
+    assert pipeline._POOL is not None
+    assert pipeline._POOL is not pool
     pipeline.release_local_pool()
