@@ -1,6 +1,7 @@
 """Solver benchmarks (issues 2 and 6, targets 1-3). Prints the figures; asserts nothing.
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_solver.py [--repeat 7] [--skip-sweep]
+        [--allocator tuned|default]
 
 1. one nominal hotspot (N1=7, N2=1, N3=25, 300 km/h, nh=1: every E_i within 0.5 %): the
    structured method vs ``method="dense"`` side by side in this run (CPU time of one core,
@@ -29,6 +30,7 @@ import numpy as np  # noqa: E402
 
 from trackdeg.model import SolverSettings, calibrate_section_lengths, clear_caches, solve  # noqa: E402
 from trackdeg.params import NOMINAL_SUPPORT, RAIL_PROFILES, Track, Wheel, hotspot_track  # noqa: E402
+from trackdeg.runtime import allocator_settings, tune_allocator  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 RAIL = RAIL_PROFILES["54E1"]
@@ -118,9 +120,15 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--skip-sweep", action="store_true")
+    ap.add_argument("--allocator", choices=["tuned", "default"], default="tuned",
+                    help="glibc malloc thresholds: trackdeg.runtime.tune_allocator (as the CLI and the "
+                         "solver's worker processes) or the C library's defaults")
     args = ap.parse_args()
+    if args.allocator == "tuned":
+        tune_allocator()
     print(f"machine: {platform.machine()} {os.cpu_count()} cores, python {platform.python_version()}, "
-          f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")
+          f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}, allocator {args.allocator} "
+          f"{allocator_settings() or ''}")
     t1 = target1(args.repeat)
     print(f"[1] nominal hotspot 300 km/h nh=1: structured {t1['structured_ms']:.1f} ms CPU "
           f"({t1['structured_without_histories_ms']:.1f} ms without histories), dense {t1['dense_ms']:.0f} ms, "

@@ -164,3 +164,18 @@ def test_sweep_parallel_equals_serial() -> None:
     for a, b in zip(serial, parallel, strict=True):
         assert a.speed == b.speed
         assert list(a.energy) == list(b.energy)
+
+
+def test_tune_allocator_sets_glibc_thresholds() -> None:
+    """The CLI and the worker processes keep numpy temporaries on the heap (trackdeg.runtime)."""
+    import sys
+
+    from trackdeg.runtime import MMAP_THRESHOLD, TOP_PAD, TRIM_THRESHOLD, allocator_settings, tune_allocator
+
+    applied = tune_allocator()
+    if not sys.platform.startswith("linux"):
+        assert applied is False
+        return
+    assert applied is True
+    assert allocator_settings() == {"mmap_threshold": MMAP_THRESHOLD, "top_pad": TOP_PAD,
+                                    "trim_threshold": TRIM_THRESHOLD}

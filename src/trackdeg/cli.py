@@ -17,6 +17,11 @@ os.environ.setdefault("DO_NOT_TRACK", "1")
 
 import typer  # noqa: E402
 
+from trackdeg.runtime import tune_allocator  # noqa: E402
+
+# the solver's numpy temporaries stay on the heap (runtime.py: ~40 % of a solve in page faults)
+tune_allocator()
+
 app = typer.Typer(
     name="trackdeg",
     help="Ballast degradation hotspots from the Sadri, Lu & Steenbergen (2019) track model.",

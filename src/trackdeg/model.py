@@ -225,15 +225,26 @@ def _concat_prepared(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray
 
 
 def _select_prepared(parts: list[dict[str, np.ndarray]], omega: np.ndarray) -> dict[str, np.ndarray]:
-    """The prepared data of the nodes ``omega`` (all evaluated before) from the cache."""
+    """The prepared data of the nodes ``omega`` (all evaluated before) from the cache,
+    gathered part by part into one new array per key (one copy)."""
     if len(parts) == 1 and np.array_equal(parts[0]["omega"], omega):
         return parts[0]
-    allp = _concat_prepared(parts)
-    order = np.argsort(allp["omega"], kind="stable")
-    pos = order[np.searchsorted(allp["omega"], omega, sorter=order)]
-    if not np.array_equal(allp["omega"][pos], omega):  # pragma: no cover - internal invariant
+    all_omega = np.concatenate([p["omega"] for p in parts])
+    order = np.argsort(all_omega, kind="stable")
+    pos = order[np.searchsorted(all_omega, omega, sorter=order)]
+    if not np.array_equal(all_omega[pos], omega):  # pragma: no cover - internal invariant
         raise RuntimeError("quadrature nodes missing from the kernel cache")
-    return {k: v[pos] for k, v in allp.items()}
+    starts = np.cumsum([0] + [p["omega"].size for p in parts])
+    which = np.searchsorted(starts, pos, side="right") - 1  # the part of each node
+    picks = [(j, np.flatnonzero(which == j)) for j in range(len(parts))]
+    out = {}
+    for key, first in parts[0].items():
+        dest = np.empty((omega.size,) + first.shape[1:], dtype=first.dtype)
+        for j, sel in picks:
+            if sel.size:
+                dest[sel] = parts[j][key][pos[sel] - starts[j]]
+        out[key] = dest
+    return out
 
 
 class _DenseKernel(_Kernel):
@@ -321,6 +332,13 @@ class _StructuredKernel(_Kernel):
         q, a, c = np.meshgrid(np.arange(self.N), np.arange(b), np.arange(b), indexing="ij")
         ok = lay.mask[q, a] & lay.mask[q, c]
         self._block_index = (lay.members[q, a][ok], lay.members[q, c][ok], np.flatnonzero(ok))
+        # Phi_qi = exp(-j 2 pi q d_i / N) (N, r), and where harmonic m sits in the flattened
+        # (class, member) layout: slot[m] = q_m b + a_m
+        self._phic = np.exp(-2j * np.pi * np.outer(np.arange(self.N), self.diff) / self.N)
+        slot = np.empty(self.M, dtype=int)
+        slot[lay.members[lay.mask]] = np.flatnonzero(lay.mask.ravel())
+        self._harmonic_slot = slot
+        self._full_classes = bool(lay.mask.all())
 
     def _uniform(self, omega: np.ndarray, shift: np.ndarray) -> tuple[np.ndarray, ...]:
         """Per class: y (K, N, b), diagonal (K, N, b), g D (K, N), Y (K, N), g (K,)."""
@@ -330,17 +348,31 @@ class _StructuredKernel(_Kernel):
         Gref = support_dynamic_stiffness(*self.ref_arrays, omega)  # (K,)
         g = (Gref / self.ls)[:, None, None]
         mask = lay.mask[None]
-        lam_c = np.where(mask, lam[:, np.maximum(lay.members, 0)], 1e200)  # (K, N, b); pads decouple
-        t = np.where(mask, 1.0 / lam_c, 0.0)
-        # class sums without each member, from exclusive prefix and suffix sums (no cancellation)
-        zero = np.zeros(t.shape[:-1] + (1,), dtype=t.dtype)
-        pre = np.concatenate([zero, np.cumsum(t[..., :-1], axis=-1)], axis=-1)
-        suf = np.concatenate([np.cumsum(t[..., :0:-1], axis=-1)[..., ::-1], zero], axis=-1)
-        excl = pre + suf
-        y = 1.0 / (lam_c * (1.0 + g * excl) + g)
-        y = np.where(lay.mask[None], y, 0.0)
-        diag = (1.0 + g * excl) * y
-        s = t.sum(axis=-1)  # (K, N)
+        full = self._full_classes
+        if full:  # every class has b members (odd N): no padding to mask
+            lam_c = lam[:, lay.members]  # (K, N, b)
+            t = 1.0 / lam_c
+        else:
+            lam_c = np.where(mask, lam[:, np.maximum(lay.members, 0)], 1e200)  # pads decouple
+            t = np.where(mask, 1.0 / lam_c, 0.0)
+        # class sums without each member, from exclusive prefix and suffix sums over the b
+        # members (no cancellation, unlike s - t_n), one (K, N) pass per member
+        b = t.shape[-1]
+        excl = np.empty_like(t)
+        run = np.zeros(t.shape[:-1], dtype=t.dtype)
+        for a in range(b):
+            excl[..., a] = run
+            run = run + t[..., a]
+        s = run  # (K, N) the class sums
+        run = np.zeros(t.shape[:-1], dtype=t.dtype)
+        for a in range(b - 1, -1, -1):
+            excl[..., a] += run
+            run = run + t[..., a]
+        one_g_excl = 1.0 + g * excl
+        y = 1.0 / (lam_c * one_g_excl + g)
+        if not full:
+            y = np.where(mask, y, 0.0)
+        diag = one_g_excl * y
         D = 1.0 + g[..., 0] * s
         Y = s / D
         return y, diag, g[..., 0] * D, Y, g[:, 0, 0]
@@ -360,79 +392,97 @@ class _StructuredKernel(_Kernel):
         A = self.lstar * np.eye(r)[None] + dG[:, :, None] * Kmat
         return np.linalg.inv(A) * dG[:, None, :]  # (l* I + dG K)^-1 diag(dG)
 
-    def _scatter_y(self, y: np.ndarray) -> np.ndarray:
-        """y per class (K, N, b) -> per harmonic (K, M)."""
-        lay = self.lay
-        out = np.zeros((y.shape[0], self.M), dtype=complex)
-        out[:, lay.members[lay.mask]] = y[:, lay.mask]
-        return out
+    def _to_harmonics(self, per_class: np.ndarray) -> np.ndarray:
+        """(..., N, b) in the class layout -> (..., M) per harmonic (a gather; pads dropped)."""
+        lead = per_class.shape[:-2]
+        return per_class.reshape(lead + (-1,))[..., self._harmonic_slot]
 
     def prepare(self, omega: np.ndarray, shift: np.ndarray) -> dict[str, np.ndarray]:
         y, diag, gD, Y, _ = self._uniform(omega, shift)
-        prep = {"omega": omega, "y": y, "diag": diag, "gD": gD}
+        # Theta_u f per class = (diag + g D y^2) f - g D y (y . f): its two per-node factors
+        prep = {"omega": omega, "y": y, "diag": diag, "gD": gD, "dd": diag + gD[..., None] * y * y}
         if self.diff.size:
             prep["Z"] = self._woodbury(omega, Y)
-            prep["yh"] = self._scatter_y(y)
         return prep
 
     def apply(self, prep: dict[str, np.ndarray], rhs: np.ndarray) -> np.ndarray:
         lay = self.lay
-        y, diag, gD = prep["y"], prep["diag"], prep["gD"]
+        y, dd, gD = prep["y"], prep["dd"], prep["gD"]
         rhs2 = np.atleast_2d(rhs)  # (P, M)
-        K, P = y.shape[0], rhs2.shape[0]
-        f = np.where(lay.mask[None], rhs2[:, np.maximum(lay.members, 0)], 0.0)  # (P, N, b)
-        # Theta_u f per class: diagonal part plus the rank-one off-diagonal part -gD y y^T
-        yf = np.einsum("knb,pnb->kpn", y, f)
-        uf = diag[:, None] * f[None] - gD[:, None, :, None] * y[:, None] * (yf[..., None] - y[:, None] * f[None])
-        out = np.zeros((K, P, self.M), dtype=complex)
-        out[:, :, lay.members[lay.mask]] = uf[:, :, lay.mask]
+        f = rhs2[:, np.maximum(lay.members, 0)]  # (P, N, b)
+        if not self._full_classes:
+            f = np.where(lay.mask[None], f, 0.0)
+        yf = np.einsum("knb,pnb->kpn", y, f)  # (K, P, N): y . f per class
+        # per class the scalar multiplying y: g D (y . f), plus the Woodbury term
+        # (U Z V f)_n = y_n (Phi Z Phi^H (y . f))[q_n]
+        coef = gD[:, None, :] * yf
         if self.diff.size:
-            yh, Z = prep["yh"], prep["Z"]
-            Vf = (yh[:, None, :] * rhs2[None]) @ self.phi.conj()  # (K, P, r)
-            ZVf = np.matmul(Vf, Z.transpose(0, 2, 1))  # (K, P, r): (Z Vf) per right-hand side
-            out -= yh[:, None, :] * (ZVf @ self.phi.T)
+            vf = yf @ self._phic.conj()  # (K, P, r)
+            zvf = np.matmul(vf, prep["Z"].transpose(0, 2, 1))  # (K, P, r)
+            coef += zvf @ self._phic.T
+        out = self._to_harmonics(dd[:, None] * f[None] - y[:, None] * coef[..., None])  # (K, P, M)
         return out[:, 0] if rhs.ndim == 1 else out
 
     def monitor(self, prep: dict[str, np.ndarray], column: np.ndarray) -> np.ndarray:
-        lay = self.lay
-        dg = np.zeros((prep["y"].shape[0], self.M), dtype=complex)
-        dg[:, lay.members[lay.mask]] = prep["diag"][:, lay.mask]
-        return np.concatenate([self.apply(prep, column), dg], axis=1)
+        return np.concatenate([self.apply(prep, column), self._to_harmonics(prep["diag"])], axis=1)
+
+    #: Up to this many differing supports the Woodbury part of the theta(0) integral is one
+    #: (M x K r)(K r x M) matrix product; above it the class-pair form (K N^2 b^2 operations,
+    #: independent of r) wins. Measured crossover on the development machine: see PERFORMANCE.md.
+    LOW_RANK_MAX = 6
+
+    def class_core(self, prep: dict[str, np.ndarray]) -> np.ndarray:
+        """Zhat (K, N, N) = Phi Z Phi^H with Phi_qi = exp(-j 2 pi q d_i / N): the Woodbury
+        core in class space, (U Z V)_nm = y_n y_m Zhat[q_n, q_m]. For few differing supports
+        two thin products (K N r (r + N) operations), for many a 2-D DFT of Z scattered onto
+        the period (K N^2 log N)."""
+        Z = prep["Z"]
+        K, r = Z.shape[0], self.diff.size
+        N = self.N
+        if r * (r + N) <= 4.0 * N * max(np.log2(N), 1.0):
+            phic = self._phic  # (N, r)
+            left = np.matmul(phic[None], Z)  # (K, N, r)
+            return (left.reshape(K * N, r) @ phic.conj().T).reshape(K, N, N)
+        if r == N and np.array_equal(self.diff, np.arange(N)):
+            full = Z
+        else:
+            full = np.zeros((K, N, N), dtype=complex)
+            full[:, self.diff[:, None], self.diff[None, :]] = Z
+        return np.fft.ifft(np.fft.fft(full, axis=1), axis=2) * N  # (K, q, p)
 
     def integral(self, prep: dict[str, np.ndarray], weight: np.ndarray) -> np.ndarray:
-        lay = self.lay
         y, diag, gD = prep["y"], prep["diag"], prep["gD"]
-        # block part: sum_k w_k Theta_u,k per class, (N, b, b)
-        wy = (weight[:, None] * gD)[:, :, None] * y  # (K, N, b)
-        blocks = -np.matmul(y.transpose(1, 2, 0), wy.transpose(1, 0, 2))
-        b = y.shape[-1]
+        K, N, b = y.shape
+        r = self.diff.size
+        # reference part per class q: sum_k w_k Theta_u,k[q] = -sum_k w_k g D y_a y_c off the
+        # diagonal, sum_k w_k diag on it: (N, b, b)
+        wy = weight[:, None, None] * y  # (K, N, b)
+        blocks = -np.matmul(y.transpose(1, 2, 0), (gD[:, :, None] * wy).transpose(1, 0, 2))
         ia = np.arange(b)
         blocks[:, ia, ia] = np.tensordot(weight, diag, axes=(0, 0))
+        if r > self.LOW_RANK_MAX:
+            # many differing supports: per class pair (q, p) the Woodbury part
+            # -sum_k w_k y_k[q, a] Zhat_k[q, p] y_k[p, c], one (b x K)(K x N b) product per q
+            zt = np.ascontiguousarray(self.class_core(prep).transpose(1, 0, 2))  # (q, K, p)
+            wyt = np.ascontiguousarray(wy.transpose(1, 2, 0))  # (q, a, K)
+            full = np.empty((N, b, N * b), dtype=complex)
+            for q in range(N):
+                np.matmul(wyt[q], (zt[q][:, :, None] * y).reshape(K, N * b), out=full[q])
+            full = -full.reshape(N, b, N, b)
+            iq = np.arange(N)
+            full[iq, :, iq, :] += blocks
+            return full.reshape(N * b, N * b)[np.ix_(self._harmonic_slot, self._harmonic_slot)]
         acc = np.zeros((self.M, self.M), dtype=complex)
         rows, cols, src = self._block_index
         acc[rows, cols] = blocks.reshape(-1)[src]
-        r = self.diff.size
-        K, N = y.shape[0], self.N
-        if r and r * self.M**2 <= N * N * (2.0 * np.log2(N) + 2 * b) + N * b * b * N:
-            # few differing supports: sum_k w_k (U_k Z_k)(V_k), one (M x K r)(K r x M) product
-            Z, yh = prep["Z"], prep["yh"]
-            L = (weight[:, None] * yh)[:, :, None] * np.einsum("ni,kij->knj", self.phi, Z)  # (K, M, r)
+        if r:
+            # few: sum_k w_k (U_k Z_k)(V_k) as one (M x K r)(K r x M) product (BLAS-bound)
+            Z, yh = prep["Z"], self._to_harmonics(y)
+            # U_k Z_k = y_n (Phi Z_k)[q_n, :]: the (N r) product per node, then gathered by class
+            pz = np.matmul(self._phic[None], Z)[:, self.lay.cls, :]  # (K, M, r)
+            L = np.ascontiguousarray(((weight[:, None] * yh)[:, :, None] * pz).transpose(1, 0, 2))  # (M, K, r)
             R = yh[:, None, :] * self.phi.conj().T[None, :, :]  # (K, r, M)
-            acc -= L.transpose(1, 0, 2).reshape(self.M, K * r) @ R.reshape(K * r, self.M)
-        elif r:
-            # many: (U Z V)_nm = y_n y_m Zhat[q_n, q_m], Zhat = Phi Z Phi^H with
-            # Phi_qi = exp(-j 2 pi q d_i / N): a 2-D DFT of Z scattered onto the period
-            Z = prep["Z"]
-            full = np.zeros((K, N, N), dtype=complex)
-            full[:, self.diff[:, None], self.diff[None, :]] = Z
-            zhat = np.fft.ifft(np.fft.fft(full, axis=1), axis=2) * N  # (K, q, p)
-            wy = np.ascontiguousarray((weight[:, None, None] * y).transpose(1, 2, 0))  # (q, a, K)
-            # W[q, k, p, c] = Zhat[k, q, p] y[k, p, c], contiguous so that matmul goes to BLAS
-            W = zhat.transpose(1, 0, 2)[..., None] * y[None, :, :, :]
-            low = np.matmul(wy, W.reshape(N, K, N * b)).reshape(N * b, N * b)  # (q a, p c)
-            flat = lay.members.ravel()
-            valid = lay.mask.ravel()
-            acc[np.ix_(flat[valid], flat[valid])] -= low[np.ix_(valid, valid)]
+            acc -= L.reshape(self.M, K * r) @ R.reshape(K * r, self.M)
         return acc
 
 
@@ -778,6 +828,20 @@ def truncation_error(e_prev: np.ndarray, nt_prev: int, e: np.ndarray, nt: int) -
     return float(TRUNCATION_SAFETY * rel * nt_prev / (nt - nt_prev))
 
 
+def _phasors(omega: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """exp(j omega_k t_l) (K, T) for an evenly spaced ``t``, as exp(j omega (t_0 + 16 i dt)) times
+    exp(j omega j dt) with l = 16 i + j: 1/5 of the complex exponentials of the direct outer
+    product, one rounding more (relative 1e-16)."""
+    n = t.size
+    if n < 32:
+        return np.exp(1j * np.outer(omega, t))
+    dt = (t[-1] - t[0]) / (n - 1)
+    block = 16
+    coarse = np.exp(1j * np.outer(omega, t[0] + block * dt * np.arange(-(-n // block))))  # (K, I)
+    fine = np.exp(1j * np.outer(omega, dt * np.arange(block)))  # (K, 16)
+    return (coarse[:, :, None] * fine[:, None, :]).reshape(omega.size, -1)[:, :n]
+
+
 def _histories(track: Track, speed: float, p: _Pass, n_points: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rail and sleeper displacement at every support vs time relative to the wheel passing
     it, w(t) = (1/pi) Re int_0^inf w(omega) exp(j omega t) d omega, on the energy rule
@@ -789,7 +853,7 @@ def _histories(track: Track, speed: float, p: _Pass, n_points: int) -> tuple[np.
     T = sleeper_transfer(*_support_arrays(track.supports), om[:, None])
     half = 0.5 * track.period_length / speed
     t = np.linspace(-half, half, n_points)
-    ph = np.exp(1j * np.outer(om, t)) * w[:, None] / np.pi  # (K, T)
+    ph = _phasors(om, t) * (w / np.pi)[:, None]  # (K, T)
     rail = np.real(wb.T @ ph)
     sleeper = np.real((wb * T).T @ ph)
     return t, rail, sleeper

@@ -39,7 +39,11 @@ def parse_speeds(spec: str) -> np.ndarray:
 
 
 def _init_worker() -> None:
+    """Worker-process set-up: one BLAS thread, the solver's allocator thresholds."""
+    from trackdeg.runtime import tune_allocator
+
     os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    tune_allocator()
     try:
         from threadpoolctl import threadpool_limits
 
