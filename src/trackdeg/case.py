@@ -158,7 +158,7 @@ def parse_case(data: Any, source: str = "<case>") -> Case:
     """Validate ``data`` (a decoded case file) against the schema and build the :class:`Case`."""
     import jsonschema
 
-    from trackdeg.ingest import load_schema
+    from trackdeg.schemas import load_schema
 
     bad = _non_finite(data)
     if bad:

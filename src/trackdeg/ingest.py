@@ -25,12 +25,10 @@ from __future__ import annotations
 
 import difflib
 import io
-import json
 import math
 import re
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
-from functools import cache
 from pathlib import Path
 from typing import IO, Any
 
@@ -39,8 +37,9 @@ import pandas as pd
 
 from trackdeg.ingest_errors import InputError, Problem, ProblemLog
 from trackdeg.params import NOMINAL_SUPPORT, TABLE1, Rail, Support, Wheel, rail_profile
-
-SCHEMA_VERSION = "v1"
+from trackdeg.schemas import SCHEMA_VERSION, load_schema
+from trackdeg.schemas import row_validator as row_validator  # re-exported
+from trackdeg.schemas import schemas_dir as schemas_dir  # re-exported
 
 #: Rows read per chunk when streaming a profile.
 DEFAULT_CHUNK_ROWS = 500_000
@@ -59,34 +58,6 @@ DIRECTIONS = ("up", "down", "both")
 # The parquet/CSV suffixes understood by read_profile.
 _PARQUET_SUFFIXES = (".parquet", ".pq")
 _DELIMITERS = {";": "semicolon", "\t": "tab", "|": "pipe"}
-
-
-# --------------------------------------------------------------------------------------
-# Schemas
-# --------------------------------------------------------------------------------------
-def schemas_dir() -> Path:
-    """The repository's ``schemas/`` folder (``<repo>/schemas``, next to ``src/``)."""
-    return Path(__file__).resolve().parents[2] / "schemas"
-
-
-@cache
-def _load_schema_text(name: str, version: str) -> str:
-    path = schemas_dir() / version / f"{name}.schema.json"
-    return path.read_text(encoding="utf-8")
-
-
-def load_schema(name: str, version: str = SCHEMA_VERSION) -> dict[str, Any]:
-    """The JSON Schema ``schemas/<version>/<name>.schema.json`` (``profile`` or ``operations``)."""
-    return json.loads(_load_schema_text(name, version))
-
-
-def row_validator(name: str, version: str = SCHEMA_VERSION) -> Any:
-    """A ``jsonschema`` Draft 2020-12 validator of one row of ``name`` (lazy import)."""
-    import jsonschema
-
-    schema = load_schema(name, version)
-    jsonschema.Draft202012Validator.check_schema(schema)
-    return jsonschema.Draft202012Validator(schema)
 
 
 @dataclass(frozen=True)

@@ -339,6 +339,9 @@ class _StructuredKernel(_Kernel):
         slot[lay.members[lay.mask]] = np.flatnonzero(lay.mask.ravel())
         self._harmonic_slot = slot
         self._full_classes = bool(lay.mask.all())
+        # most supports differ (measured periods): the Woodbury core in class space (N x N)
+        self._class_space = self.diff.size > self.LOW_RANK_MAX and 2 * self.diff.size >= self.N
+        self._circulant = np.mod(np.arange(self.N)[:, None] - np.arange(self.N)[None, :], self.N)
 
     def _uniform(self, omega: np.ndarray, shift: np.ndarray) -> tuple[np.ndarray, ...]:
         """Per class: y (K, N, b), diagonal (K, N, b), g D (K, N), Y (K, N), g (K,)."""
@@ -392,6 +395,24 @@ class _StructuredKernel(_Kernel):
         A = self.lstar * np.eye(r)[None] + dG[:, :, None] * Kmat
         return np.linalg.inv(A) * dG[:, None, :]  # (l* I + dG K)^-1 diag(dG)
 
+    def _class_woodbury(self, omega: np.ndarray, Y: np.ndarray) -> np.ndarray:
+        """Zhat (K, N, N) directly in class space, for periods where most supports differ.
+
+        With every support's dG_i = G_i - G_ref (zero where it equals the reference) and the
+        N-point DFT F_qi = exp(-j 2 pi q i / N), the d-space core Z = (l* I + dG K)^-1 dG,
+        K = F^H diag(Y) F, transforms to Zhat = F Z F^H = N Ahat^-1 C with the circulant
+        C = F diag(dG) F^-1, C_qp = ghat[(q - p) mod N], ghat = fft(dG) / N, and
+        Ahat = l* I + N C diag(Y): one N x N solve per node and no 2-D DFT."""
+        N = self.N
+        G = support_dynamic_stiffness(*(a[None, :] for a in self.arrays), omega[:, None])  # (K, N)
+        Gref = support_dynamic_stiffness(*self.ref_arrays, omega)
+        ghat = np.fft.fft(G - Gref[:, None], axis=-1) / N
+        C = ghat[:, self._circulant]  # (K, N, N)
+        Ahat = C * (N * Y)[:, None, :]
+        idx = np.arange(N)
+        Ahat[:, idx, idx] += self.lstar
+        return N * np.linalg.solve(Ahat, C)
+
     def _to_harmonics(self, per_class: np.ndarray) -> np.ndarray:
         """(..., N, b) in the class layout -> (..., M) per harmonic (a gather; pads dropped)."""
         lead = per_class.shape[:-2]
@@ -401,7 +422,9 @@ class _StructuredKernel(_Kernel):
         y, diag, gD, Y, _ = self._uniform(omega, shift)
         # Theta_u f per class = (diag + g D y^2) f - g D y (y . f): its two per-node factors
         prep = {"omega": omega, "y": y, "diag": diag, "gD": gD, "dd": diag + gD[..., None] * y * y}
-        if self.diff.size:
+        if self._class_space:
+            prep["Zhat"] = self._class_woodbury(omega, Y)
+        elif self.diff.size:
             prep["Z"] = self._woodbury(omega, Y)
         return prep
 
@@ -416,7 +439,9 @@ class _StructuredKernel(_Kernel):
         # per class the scalar multiplying y: g D (y . f), plus the Woodbury term
         # (U Z V f)_n = y_n (Phi Z Phi^H (y . f))[q_n]
         coef = gD[:, None, :] * yf
-        if self.diff.size:
+        if self._class_space:
+            coef += np.matmul(yf, prep["Zhat"].transpose(0, 2, 1))
+        elif self.diff.size:
             vf = yf @ self._phic.conj()  # (K, P, r)
             zvf = np.matmul(vf, prep["Z"].transpose(0, 2, 1))  # (K, P, r)
             coef += zvf @ self._phic.T
@@ -436,6 +461,8 @@ class _StructuredKernel(_Kernel):
         core in class space, (U Z V)_nm = y_n y_m Zhat[q_n, q_m]. For few differing supports
         two thin products (K N r (r + N) operations), for many a 2-D DFT of Z scattered onto
         the period (K N^2 log N)."""
+        if "Zhat" in prep:
+            return prep["Zhat"]
         Z = prep["Z"]
         K, r = Z.shape[0], self.diff.size
         N = self.N

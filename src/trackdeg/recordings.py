@@ -674,7 +674,7 @@ def write_mcap(
     """
     from mcap.writer import CompressionType, Writer
 
-    from trackdeg.ingest import load_schema
+    from trackdeg.schemas import load_schema
 
     path = Path(path)
     names = _Names.of(tracks, evaluations)
