@@ -341,6 +341,8 @@ class _StructuredKernel(_Kernel):
         self._full_classes = bool(lay.mask.all())
         # most supports differ (measured periods): the Woodbury core in class space (N x N)
         self._class_space = self.diff.size > self.LOW_RANK_MAX and 2 * self.diff.size >= self.N
+        r = self.diff.size
+        self._core_by_dft = r * (r + self.N) > 4.0 * self.N * max(np.log2(self.N), 1.0)  # see class_core
         self._circulant = np.mod(np.arange(self.N)[:, None] - np.arange(self.N)[None, :], self.N)
 
     def _uniform(self, omega: np.ndarray, shift: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -466,7 +468,7 @@ class _StructuredKernel(_Kernel):
         Z = prep["Z"]
         K, r = Z.shape[0], self.diff.size
         N = self.N
-        if r * (r + N) <= 4.0 * N * max(np.log2(N), 1.0):
+        if not self._core_by_dft:
             phic = self._phic  # (N, r)
             left = np.matmul(phic[None], Z)  # (K, N, r)
             return (left.reshape(K * N, r) @ phic.conj().T).reshape(K, N, N)
