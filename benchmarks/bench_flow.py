@@ -51,6 +51,9 @@ def network_files(km: float | None, workdir: Path) -> tuple[Path, Path]:
 def run_case(km: float | None, runner: str, jobs: int, workdir: Path, dask_workers: int = 0,
              batch: int = 0) -> dict[str, Any]:
     """One case in this process; returns its figures."""
+    from trackdeg.runtime import tune_allocator
+
+    tune_allocator()  # as the ``trackdeg`` command does for ``trackdeg run``
     os.environ["PREFECT_HOME"] = str(workdir / "prefect")
     os.environ["PREFECT_LOCAL_STORAGE_PATH"] = str(workdir / "cache")
     os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")

@@ -201,9 +201,10 @@ class _Kernel:
         """G_i (K, N)."""
         return support_dynamic_stiffness(*(a[None, :] for a in self.arrays), omega[:, None])
 
-    def prepare(self, omega: np.ndarray, shift: np.ndarray) -> dict[str, np.ndarray]:
+    def prepare(self, omega: np.ndarray, shift: np.ndarray, *, for_integral: bool = True) -> dict[str, np.ndarray]:
         """Per-node data for :meth:`apply` and :meth:`integral` (every array has the nodes on
-        axis 0, so prepared data can be sliced and concatenated)."""
+        axis 0, so prepared data can be sliced and concatenated). With ``for_integral`` False
+        the data need only serve :meth:`apply` (a kernel may then skip work)."""
         raise NotImplementedError
 
     def apply(self, prep: dict[str, np.ndarray], rhs: np.ndarray) -> np.ndarray:
@@ -269,7 +270,7 @@ class _DenseKernel(_Kernel):
         step = max(1, int(2e7 // (self.M * self.M * 16)))
         return [slice(s, min(K, s + step)) for s in range(0, K, step)]
 
-    def prepare(self, omega: np.ndarray, shift: np.ndarray) -> dict[str, np.ndarray]:
+    def prepare(self, omega: np.ndarray, shift: np.ndarray, *, for_integral: bool = True) -> dict[str, np.ndarray]:
         return {"omega": omega, "shift": shift}
 
     def apply(self, prep: dict[str, np.ndarray], rhs: np.ndarray) -> np.ndarray:
@@ -405,6 +406,11 @@ class _StructuredKernel(_Kernel):
         K = F^H diag(Y) F, transforms to Zhat = F Z F^H = N Ahat^-1 C with the circulant
         C = F diag(dG) F^-1, C_qp = ghat[(q - p) mod N], ghat = fft(dG) / N, and
         Ahat = l* I + N C diag(Y): one N x N solve per node and no 2-D DFT."""
+        Ahat, C = self._class_system(omega, Y)
+        return self.N * np.linalg.solve(Ahat, C)
+
+    def _class_system(self, omega: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Ahat and C (K, N, N) of :meth:`_class_woodbury`."""
         N = self.N
         G = support_dynamic_stiffness(*(a[None, :] for a in self.arrays), omega[:, None])  # (K, N)
         Gref = support_dynamic_stiffness(*self.ref_arrays, omega)
@@ -413,19 +419,22 @@ class _StructuredKernel(_Kernel):
         Ahat = C * (N * Y)[:, None, :]
         idx = np.arange(N)
         Ahat[:, idx, idx] += self.lstar
-        return N * np.linalg.solve(Ahat, C)
+        return Ahat, C
 
     def _to_harmonics(self, per_class: np.ndarray) -> np.ndarray:
         """(..., N, b) in the class layout -> (..., M) per harmonic (a gather; pads dropped)."""
         lead = per_class.shape[:-2]
         return per_class.reshape(lead + (-1,))[..., self._harmonic_slot]
 
-    def prepare(self, omega: np.ndarray, shift: np.ndarray) -> dict[str, np.ndarray]:
+    def prepare(self, omega: np.ndarray, shift: np.ndarray, *, for_integral: bool = True) -> dict[str, np.ndarray]:
         y, diag, gD, Y, _ = self._uniform(omega, shift)
         # Theta_u f per class = (diag + g D y^2) f - g D y (y . f): its two per-node factors
         prep = {"omega": omega, "y": y, "diag": diag, "gD": gD, "dd": diag + gD[..., None] * y * y}
         if self._class_space:
-            prep["Zhat"] = self._class_woodbury(omega, Y)
+            if for_integral:
+                prep["Zhat"] = self._class_woodbury(omega, Y)
+            else:  # apply only: one right-hand side per node, solved when applied
+                prep["Ahat"], prep["C"] = self._class_system(omega, Y)
         elif self.diff.size:
             prep["Z"] = self._woodbury(omega, Y)
         return prep
@@ -441,8 +450,12 @@ class _StructuredKernel(_Kernel):
         # per class the scalar multiplying y: g D (y . f), plus the Woodbury term
         # (U Z V f)_n = y_n (Phi Z Phi^H (y . f))[q_n]
         coef = gD[:, None, :] * yf
-        if self._class_space:
+        if self._class_space and "Zhat" in prep:
             coef += np.matmul(yf, prep["Zhat"].transpose(0, 2, 1))
+        elif self._class_space:
+            # Zhat g = N Ahat^-1 (C g) per node and right-hand side: one LU, P solves
+            cg = np.matmul(prep["C"], yf.transpose(0, 2, 1))  # (K, N, P)
+            coef += (self.N * np.linalg.solve(prep["Ahat"], cg)).transpose(0, 2, 1)
         elif self.diff.size:
             vf = yf @ self._phic.conj()  # (K, P, r)
             zvf = np.matmul(vf, prep["Z"].transpose(0, 2, 1))  # (K, P, r)
@@ -821,7 +834,7 @@ def _solve_fixed(
     spectra: list[dict[str, np.ndarray]] = []
 
     def f_energy(om: np.ndarray) -> np.ndarray:
-        prep = prep1 if np.array_equal(om, q1.omega) else kern.prepare(om, om / speed)
+        prep = prep1 if np.array_equal(om, q1.omega) else kern.prepare(om, om / speed, for_integral=False)
         # w_b(x_i, omega) = -(1/v) sum_m exp(j 2 pi m i/N) (Theta F)_m, without exp(-j omega x_i/v)
         wb = -(kern.apply(prep, F) @ expo) / speed
         spectra.append({"omega": om, "wb": wb})

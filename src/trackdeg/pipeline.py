@@ -551,12 +551,20 @@ def dask_mapper(address: str | Any) -> Callable[..., list[Any]]:
         own = not isinstance(address, Client)
         client = Client(address) if own else address
         try:
+            _tune_workers(client)
             return client.gather(client.map(func, items, pure=False))
         finally:
             if own:
                 client.close()
 
     return mapper
+
+
+def _tune_workers(client: Any) -> None:
+    """:func:`trackdeg.runtime.tune_allocator` on every worker of a Dask client's cluster."""
+    from trackdeg.runtime import tune_allocator
+
+    client.run(tune_allocator)
 
 
 def solve_batch(jobs: Sequence[tuple[Section, TrafficClass]], n_jobs: int = 1) -> list[EvaluationOutcome]:
@@ -576,6 +584,7 @@ def _solve_on_dask(jobs: Sequence[tuple[Section, TrafficClass]], address: str | 
     own = not isinstance(address, Client)
     client = Client(address) if own else address
     try:
+        _tune_workers(client)
         futures = client.map(_solve_job, list(jobs), pure=False)
         index = {f.key: i for i, f in enumerate(futures)}
         out: list[EvaluationOutcome | None] = [None] * len(futures)
