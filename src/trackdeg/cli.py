@@ -19,7 +19,7 @@ import typer  # noqa: E402
 
 from trackdeg.runtime import tune_allocator  # noqa: E402
 
-# the solver's numpy temporaries stay on the heap (runtime.py: ~40 % of a solve in page faults)
+# the solver's numpy temporaries stay on the heap (runtime.py: page faults cost 10-20 % of a solve)
 tune_allocator()
 
 app = typer.Typer(

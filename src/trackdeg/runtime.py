@@ -1,10 +1,12 @@
 """Process-level settings that make the solver fast: the C allocator's thresholds.
 
 The solver's frequency-node batches are numpy temporaries of 0.1-20 MB. With glibc's default
-thresholds each of them is a fresh ``mmap`` (or grows and trims the heap top), so the kernel
-zero-fills and page-faults it on every use; on the development VM that was ~40 % of a
-nominal solve (17.9 -> 11.7 ms, the multi-sleeper hotspot 33 -> 17 ms, measured with
-``benchmarks/bench_solver.py --allocator default`` against the default). :func:`tune_allocator`
+thresholds many of them are a fresh ``mmap`` (or grow and trim the heap top), so the kernel
+zero-fills and page-faults them on every use. On the development VM (page faults are dear in
+a VM) single kernel steps ran 1.5-4x faster with the settings below, and whole solves 10-20 %
+faster for the nominal hotspot (three alternating runs: 11.0-11.4 ms -> 8.9-10.7 ms) and
+within noise for a 60-support measured period (``benchmarks/bench_solver.py --allocator
+default`` against the default ``tuned``; see docs/PERFORMANCE.md). :func:`tune_allocator`
 keeps such blocks on the heap and the heap's top pages mapped:
 
 - ``M_MMAP_THRESHOLD`` = 32 MiB: blocks below it come from the heap (default 128 KiB,
