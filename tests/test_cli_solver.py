@@ -167,15 +167,25 @@ def test_sweep_parallel_equals_serial() -> None:
 
 
 def test_tune_allocator_sets_glibc_thresholds() -> None:
-    """The CLI and the worker processes keep numpy temporaries on the heap (trackdeg.runtime)."""
+    """The CLI and the worker processes keep numpy temporaries on the heap (trackdeg.runtime);
+    run in a fresh interpreter, so this test process keeps its allocator, and the library's own
+    import must not change it."""
+    import subprocess
     import sys
 
-    from trackdeg.runtime import MMAP_THRESHOLD, TOP_PAD, TRIM_THRESHOLD, allocator_settings, tune_allocator
-
-    applied = tune_allocator()
+    code = (
+        "import json, trackdeg.model, trackdeg.pipeline\n"
+        "from trackdeg.runtime import allocator_settings, tune_allocator\n"
+        "assert allocator_settings() == {}, 'importing the library tuned the allocator'\n"
+        "print(json.dumps([tune_allocator(), allocator_settings(), tune_allocator()]))\n"
+    )
+    first, settings, again = json.loads(
+        subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout)
     if not sys.platform.startswith("linux"):
-        assert applied is False
+        assert first is False
         return
-    assert applied is True
-    assert allocator_settings() == {"mmap_threshold": MMAP_THRESHOLD, "top_pad": TOP_PAD,
-                                    "trim_threshold": TRIM_THRESHOLD}
+    from trackdeg.runtime import MMAP_THRESHOLD, TOP_PAD, TRIM_THRESHOLD
+
+    assert first is True
+    assert settings == {"mmap_threshold": MMAP_THRESHOLD, "top_pad": TOP_PAD, "trim_threshold": TRIM_THRESHOLD}
+    assert again is True  # idempotent

@@ -208,14 +208,14 @@ CASES = {
     "multi": lambda: nominal_hotspot([0.6, 0.3, 0.45], 3, 7),
     "measured": lambda: Track(
         RAIL, 0.6,
-        tuple(NOMINAL_SUPPORT.with_ballast_ratio(r) for r in np.random.default_rng(1).uniform(0.4, 1.5, 11)),
+        tuple(NOMINAL_SUPPORT.with_ballast_ratio(r) for r in np.random.default_rng(1).uniform(0.4, 1.5, 13)),
         NOMINAL_SUPPORT,
     ),
     # the structured kernel's other code paths: an even period (classes of unequal size),
-    # 8 of 21 supports differing (class-pair integral, core by two thin products), 18 of 45
+    # 12 of 27 supports differing (class-pair integral, core by two thin products), 18 of 45
     # (core by a 2-D DFT), and a measured even period (core solved in class space)
     "even": lambda: nominal_hotspot([0.25], 4, 7),
-    "many": lambda: nominal_hotspot(list(np.linspace(0.3, 0.8, 8)), 3, 10),
+    "many": lambda: nominal_hotspot(list(np.linspace(0.3, 0.8, 12)), 5, 10),
     "wide": lambda: nominal_hotspot(list(np.linspace(0.2, 0.9, 18)), 9, 18),
     "measured_even": lambda: Track(
         RAIL, 0.6,
@@ -233,11 +233,13 @@ def test_structured_cases_cover_every_kernel_path() -> None:
         k = _StructuredKernel(track, harmonic_count(track.n_supports, 1), 100 * KMH)
         return k._full_classes, k._class_space, k._core_by_dft, k.diff.size
 
+    assert paths(CASES["multi"]())[1:] == (False, False, 3)  # low-rank integral
     assert paths(CASES["even"]()) == (False, False, False, 1)
-    assert paths(CASES["many"]()) == (True, False, False, 8)
+    assert paths(CASES["many"]()) == (True, False, False, 12)
     assert paths(CASES["wide"]()) == (True, False, True, 18)
-    assert paths(CASES["measured"]())[1:] == (True, True, 11)
+    assert paths(CASES["measured"]())[1:] == (True, True, 13)
     assert paths(CASES["measured_even"]())[0:2] == (False, True)
+    assert _StructuredKernel.LOW_RANK_MAX < 12  # "many" takes the class-pair integral
 
 
 def test_dense_and_structured_agree_full_size() -> None:
@@ -259,17 +261,15 @@ def test_fully_hanging_sleeper() -> None:
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
-@pytest.mark.parametrize("speed_kmh", [30.0, 280.0])
+@pytest.mark.parametrize("speed_kmh", [30.0, 140.0, 300.0])
 def test_dense_and_structured_agree(name: str, speed_kmh: float) -> None:
     track = CASES[name]()
     a = solve(track, WHEEL, speed_kmh * KMH, SolverSettings(harmonics=1, method="structured"), _with_uniform=False)
     b = solve(track, WHEEL, speed_kmh * KMH, SolverSettings(harmonics=1, method="dense"), _with_uniform=False)
     np.testing.assert_allclose(a.energy, b.energy, rtol=1e-8)
-    # the harmonics span ~1e5 N (F_0 = -Q) down to ~1e-3 N: 1e-8 relative to the force's scale
-    # (an absolute 1e-8 N would ask 1e-13 of the dense inverse, which it does not reach at 30 km/h
-    # on the 21-support case: 2.6e-8 N, identical before and after the class-pair kernel)
-    scale = np.max(np.abs(b.contact_force_harmonics))
-    np.testing.assert_allclose(a.contact_force_harmonics, b.contact_force_harmonics, rtol=1e-8, atol=1e-8 * scale)
+    # both methods watch the same diag(Theta), so they refine the same frequency panels and
+    # agree to rounding (measured: E_i 2.4e-13, force harmonics 1.8e-11 N at worst)
+    np.testing.assert_allclose(a.contact_force_harmonics, b.contact_force_harmonics, rtol=1e-8, atol=1e-8)
 
 
 # ------------------------------------------------------------------------- convergence

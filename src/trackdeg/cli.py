@@ -19,7 +19,7 @@ import typer  # noqa: E402
 
 from trackdeg.runtime import tune_allocator  # noqa: E402
 
-# the solver's numpy temporaries stay on the heap (runtime.py: page faults cost 10-20 % of a solve)
+# this process is the trackdeg command: the solver's numpy temporaries stay on the heap (runtime.py)
 tune_allocator()
 
 app = typer.Typer(

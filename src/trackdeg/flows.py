@@ -45,7 +45,6 @@ from prefect.utilities.annotations import quote
 
 from trackdeg import pipeline
 from trackdeg.ingest import TrafficClass
-from trackdeg.runtime import tune_allocator
 from trackdeg.sections import Section
 
 #: Concurrent solves of the default (local) runner. Two threads on two cores: the solver's
@@ -113,7 +112,6 @@ def ingest_task(profile: str, operations: str, mapping: dict[str, Any]) -> pipel
       task_run_name="evaluate {section.key} {traffic.name}")
 def evaluate_task(section: Section, traffic: TrafficClass) -> pipeline.EvaluationOutcome:
     """One solve (cached on content; a cached result does not run this body)."""
-    tune_allocator()  # this worker's malloc thresholds (a Dask worker was not started by trackdeg)
     out = pipeline.evaluate_section(section, traffic)
     get_run_logger().debug("solved %s %s in %.3f s", section.key, traffic.name, out.solve_s)
     return out
@@ -133,7 +131,6 @@ def evaluate_batch_task(jobs: list[tuple[Section, TrafficClass]], workers: int =
     """Several solves in one task run (``batch_size`` > 1: less Prefect overhead per solve on big
     networks; a crash then re-solves whole unfinished batches), over ``workers`` local processes
     (:func:`trackdeg.pipeline.solve_batch`; 1 on Dask workers)."""
-    tune_allocator()  # as in evaluate_task; the local pool's processes set it themselves
     return pipeline.solve_batch(jobs, workers)
 
 

@@ -221,10 +221,6 @@ class _Kernel:
         raise NotImplementedError
 
 
-def _concat_prepared(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
-    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-
-
 def _select_prepared(parts: list[dict[str, np.ndarray]], omega: np.ndarray) -> dict[str, np.ndarray]:
     """The prepared data of the nodes ``omega`` (all evaluated before) from the cache,
     gathered part by part into one new array per key (one copy)."""
@@ -464,12 +460,25 @@ class _StructuredKernel(_Kernel):
         return out[:, 0] if rhs.ndim == 1 else out
 
     def monitor(self, prep: dict[str, np.ndarray], column: np.ndarray) -> np.ndarray:
-        return np.concatenate([self.apply(prep, column), self._to_harmonics(prep["diag"])], axis=1)
+        # diag(Theta) = diag(Theta_u) - y_n^2 Zhat[q_n, q_n]: the same quantity the dense method
+        # watches, so both methods refine the frequency panels alike
+        diag = prep["diag"]
+        if "Zhat" in prep:
+            zdiag = np.einsum("kqq->kq", prep["Zhat"])
+        elif self.diff.size:
+            # (Phi Z Phi^H)[q, q] = sum_ij Phi[q, i] Z[i, j] conj(Phi[q, j])
+            zdiag = (np.matmul(self._phic[None], prep["Z"]) * self._phic.conj()[None]).sum(axis=-1)
+        else:
+            zdiag = None
+        if zdiag is not None:
+            diag = diag - prep["y"] ** 2 * zdiag[..., None]
+        return np.concatenate([self.apply(prep, column), self._to_harmonics(diag)], axis=1)
 
     #: Up to this many differing supports the Woodbury part of the theta(0) integral is one
     #: (M x K r)(K r x M) matrix product; above it the class-pair form (K N^2 b^2 operations,
-    #: independent of r) wins. Measured crossover on the development machine: see PERFORMANCE.md.
-    LOW_RANK_MAX = 6
+    #: independent of r) wins: crossover at r = 12 for N = 33 and 12-16 for N = 60 on the
+    #: development machine (``benchmarks/bench_kernel.py``).
+    LOW_RANK_MAX = 11
 
     def class_core(self, prep: dict[str, np.ndarray]) -> np.ndarray:
         """Zhat (K, N, N) = Phi Z Phi^H with Phi_qi = exp(-j 2 pi q d_i / N): the Woodbury
@@ -485,11 +494,8 @@ class _StructuredKernel(_Kernel):
             phic = self._phic  # (N, r)
             left = np.matmul(phic[None], Z)  # (K, N, r)
             return (left.reshape(K * N, r) @ phic.conj().T).reshape(K, N, N)
-        if r == N and np.array_equal(self.diff, np.arange(N)):
-            full = Z
-        else:
-            full = np.zeros((K, N, N), dtype=complex)
-            full[:, self.diff[:, None], self.diff[None, :]] = Z
+        full = np.zeros((K, N, N), dtype=complex)
+        full[:, self.diff[:, None], self.diff[None, :]] = Z
         return np.fft.ifft(np.fft.fft(full, axis=1), axis=2) * N  # (K, q, p)
 
     def integral(self, prep: dict[str, np.ndarray], weight: np.ndarray) -> np.ndarray:
@@ -873,7 +879,8 @@ def truncation_error(e_prev: np.ndarray, nt_prev: int, e: np.ndarray, nt: int) -
 def _phasors(omega: np.ndarray, t: np.ndarray) -> np.ndarray:
     """exp(j omega_k t_l) (K, T) for an evenly spaced ``t``, as exp(j omega (t_0 + 16 i dt)) times
     exp(j omega j dt) with l = 16 i + j: 1/5 of the complex exponentials of the direct outer
-    product, one rounding more (relative 1e-16)."""
+    product. The phases omega t reach ~1e5 rad, so both forms carry that argument's rounding
+    (~1e-11); they differ by ~4e-11 absolute."""
     n = t.size
     if n < 32:
         return np.exp(1j * np.outer(omega, t))

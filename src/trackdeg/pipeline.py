@@ -248,6 +248,12 @@ class EvaluationOutcome:
     the recordings replay. Every sequence is in the direction of travel (index 0 = first
     support of N1).
 
+    The profiles and histories are read-only numpy arrays, not tuples of Python floats: a
+    1,000 km network holds ~10,000 outcomes at once, and 770 boxed floats each cost ~19 kB
+    more than the same values in an array. Equality compares the arrays' values (and treats
+    a field as equal to itself, NaN included, as tuple equality does); outcomes are not
+    hashable.
+
     Attributes
     ----------
     section_key : str
@@ -279,9 +285,6 @@ class EvaluationOutcome:
     rail_displacement_m, sleeper_displacement_m : ndarray of float64
         Rail and sleeper displacement at the softest degraded support [m], positive down.
 
-    The profiles and histories are read-only numpy arrays, not tuples of Python floats: a
-    1,000 km network holds ~10,000 outcomes at once, and 770 boxed floats each cost ~19 kB
-    more than the same values in an array. Equality compares the arrays' values.
     degraded_index : int
         Index of that support in the profile lists.
     solve_s : float
@@ -326,7 +329,7 @@ class EvaluationOutcome:
             return NotImplemented
         return all(
             np.array_equal(getattr(self, f.name), getattr(other, f.name)) if f.name in _OUTCOME_ARRAYS
-            else getattr(self, f.name) == getattr(other, f.name)
+            else _same(getattr(self, f.name), getattr(other, f.name))
             for f in fields(self))
 
     __hash__ = None  # type: ignore[assignment]  # equal by value, holds arrays: not hashable
@@ -334,6 +337,12 @@ class EvaluationOutcome:
     def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
         # through __init__, so an unpickled outcome's arrays are read-only again
         return (type(self), tuple(getattr(self, f.name) for f in fields(self)))
+
+
+def _same(a: Any, b: Any) -> bool:
+    """``a is b or a == b`` (the identity-first rule of tuple and dataclass equality: NaN
+    equals itself)."""
+    return a is b or a == b
 
 
 #: The array fields of :class:`EvaluationOutcome`.
@@ -551,20 +560,12 @@ def dask_mapper(address: str | Any) -> Callable[..., list[Any]]:
         own = not isinstance(address, Client)
         client = Client(address) if own else address
         try:
-            _tune_workers(client)
             return client.gather(client.map(func, items, pure=False))
         finally:
             if own:
                 client.close()
 
     return mapper
-
-
-def _tune_workers(client: Any) -> None:
-    """:func:`trackdeg.runtime.tune_allocator` on every worker of a Dask client's cluster."""
-    from trackdeg.runtime import tune_allocator
-
-    client.run(tune_allocator)
 
 
 def solve_batch(jobs: Sequence[tuple[Section, TrafficClass]], n_jobs: int = 1) -> list[EvaluationOutcome]:
@@ -577,22 +578,35 @@ def solve_batch(jobs: Sequence[tuple[Section, TrafficClass]], n_jobs: int = 1) -
     return list(_local_pool(n_jobs).map(_solve_job, jobs, chunksize=chunk))
 
 
+#: Solves per Dask task: Dask's per-task cost (scheduling, a round trip, the section's pickle:
+#: ~1-3 ms) is a tenth of a solve; batches of this many, a fraction of a second each, still
+#: balance over the workers.
+DASK_BATCH_SIZE = 8
+
+
+def _solve_jobs(batch: list[tuple[Section, TrafficClass]]) -> list[EvaluationOutcome]:
+    return [_solve_job(j) for j in batch]
+
+
 def _solve_on_dask(jobs: Sequence[tuple[Section, TrafficClass]], address: str | Any,
-                   progress: Callable[[int], None] | None) -> list[EvaluationOutcome]:
+                   progress: Callable[[int], None] | None,
+                   batch_size: int = DASK_BATCH_SIZE) -> list[EvaluationOutcome]:
     from distributed import Client, as_completed
 
+    jobs = list(jobs)
+    batches = [jobs[i:i + batch_size] for i in range(0, len(jobs), batch_size)]
     own = not isinstance(address, Client)
     client = Client(address) if own else address
     try:
-        _tune_workers(client)
-        futures = client.map(_solve_job, list(jobs), pure=False)
+        futures = client.map(_solve_jobs, batches, pure=False)
         index = {f.key: i for i, f in enumerate(futures)}
-        out: list[EvaluationOutcome | None] = [None] * len(futures)
+        out: list[list[EvaluationOutcome] | None] = [None] * len(futures)
         for fut in as_completed(futures):
-            out[index[fut.key]] = fut.result()
+            i = index[fut.key]
+            out[i] = fut.result()
             if progress:
-                progress(1)
-        return [o for o in out if o is not None]
+                progress(len(batches[i]))
+        return [o for batch in out if batch is not None for o in batch]
     finally:
         if own:
             client.close()

@@ -1,12 +1,8 @@
-"""Process-level settings that make the solver fast: the C allocator's thresholds.
+"""Process-level settings for the solver: the C allocator's thresholds.
 
 The solver's frequency-node batches are numpy temporaries of 0.1-20 MB. With glibc's default
-thresholds many of them are a fresh ``mmap`` (or grow and trim the heap top), so the kernel
-zero-fills and page-faults them on every use. On the development VM (page faults are dear in
-a VM) single kernel steps ran 1.5-4x faster with the settings below, and whole solves 10-20 %
-faster for the nominal hotspot (three alternating runs: 11.0-11.4 ms -> 8.9-10.7 ms) and
-within noise for a 60-support measured period (``benchmarks/bench_solver.py --allocator
-default`` against the default ``tuned``; see docs/PERFORMANCE.md). :func:`tune_allocator`
+thresholds many of them are a fresh ``mmap`` (or grow and trim the heap top), which the kernel
+zero-fills and page-faults on every use; page faults are dear in a VM. :func:`tune_allocator`
 keeps such blocks on the heap and the heap's top pages mapped:
 
 - ``M_MMAP_THRESHOLD`` = 32 MiB: blocks below it come from the heap (default 128 KiB,
@@ -14,17 +10,27 @@ keeps such blocks on the heap and the heap's top pages mapped:
 - ``M_TOP_PAD`` = 64 MiB: extra heap obtained per ``brk`` and kept when trimming;
 - ``M_TRIM_THRESHOLD`` = 128 MiB: free memory at the heap top before it is given back.
 
-The cost is memory: a process keeps up to ~128 MiB of freed heap per malloc arena. It is a
-process-wide setting, so the library never applies it on import: the ``trackdeg`` command,
-the solver's worker processes and the benchmarks call it. Only glibc (Linux) has these
-knobs; elsewhere :func:`tune_allocator` does nothing and says so.
+Measured effect on the development VM: single kernel steps (``prepare``, ``apply``) ran
+1.5-4x faster in isolation; whole solves gained between nothing and ~20 %, inside the VM's
+run-to-run noise (``benchmarks/bench_solver.py`` against ``--allocator default``: 12.7 vs
+13.1 ms for the nominal hotspot in one pair of runs, see docs/PERFORMANCE.md).
+
+The cost is memory: a process may keep up to the trim threshold of freed heap per malloc
+arena (one per thread that allocates, up to 8 per core), and fragmentation below the top can
+pin more. So this is applied only in processes trackdeg owns: the ``trackdeg`` command (when
+``trackdeg.cli`` is imported) and the solver's own worker processes; importing the library
+(``trackdeg.model``, ``trackdeg.pipeline``, the flows) never changes the allocator, and Dask
+workers are left as their operator started them. Only glibc (Linux) has these knobs;
+elsewhere :func:`tune_allocator` does nothing and returns False.
 """
 
 from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import functools
 import sys
+from typing import Any
 
 #: glibc mallopt(3) parameter numbers.
 _M_TRIM_THRESHOLD = -1
@@ -41,26 +47,43 @@ TRIM_THRESHOLD = 128 * MIB
 _applied: dict[str, int] = {}
 
 
-def tune_allocator(mmap_threshold: int = MMAP_THRESHOLD, top_pad: int = TOP_PAD,
-                   trim_threshold: int = TRIM_THRESHOLD) -> bool:
-    """Set glibc's malloc thresholds for this process (see the module docstring) [bytes].
-
-    Returns True if they were set (Linux with glibc), False where the C library has no
-    ``mallopt`` (macOS, Windows, musl): nothing changes there.
-    """
+@functools.cache
+def _mallopt() -> Any:
+    """glibc's ``mallopt`` (looked up once: ``find_library`` runs ``ldconfig``), or None."""
     if not sys.platform.startswith("linux"):
-        return False
+        return None
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
         mallopt = libc.mallopt
     except (OSError, AttributeError):
-        return False
+        return None
     mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
     mallopt.restype = ctypes.c_int
-    ok = all(mallopt(param, int(value)) == 1 for param, value in (
-        (_M_MMAP_THRESHOLD, mmap_threshold), (_M_TRIM_THRESHOLD, trim_threshold), (_M_TOP_PAD, top_pad)))
-    if ok:
-        _applied.update(mmap_threshold=mmap_threshold, top_pad=top_pad, trim_threshold=trim_threshold)
+    return mallopt
+
+
+def tune_allocator(mmap_threshold: int = MMAP_THRESHOLD, top_pad: int = TOP_PAD,
+                   trim_threshold: int = TRIM_THRESHOLD) -> bool:
+    """Set glibc's malloc thresholds for this process (see the module docstring) [bytes].
+
+    Returns True if all three are set (Linux with glibc), False where the C library has no
+    ``mallopt`` (macOS, Windows, musl) or refused one; :func:`allocator_settings` tells which
+    were set. Calling it again with the same values does nothing.
+    """
+    wanted = {"mmap_threshold": mmap_threshold, "trim_threshold": trim_threshold, "top_pad": top_pad}
+    if _applied == wanted:
+        return True
+    mallopt = _mallopt()
+    if mallopt is None:
+        return False
+    params = {"mmap_threshold": _M_MMAP_THRESHOLD, "trim_threshold": _M_TRIM_THRESHOLD, "top_pad": _M_TOP_PAD}
+    ok = True
+    for name, value in wanted.items():
+        if mallopt(params[name], int(value)) == 1:
+            _applied[name] = int(value)
+        else:
+            _applied.pop(name, None)
+            ok = False
     return ok
 
 
