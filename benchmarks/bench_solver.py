@@ -4,8 +4,9 @@
         [--allocator tuned|default]
 
 1. one nominal hotspot (N1=7, N2=1, N3=25, 300 km/h, nh=1: every E_i within 0.5 %): the
-   structured method vs ``method="dense"`` side by side in this run (CPU time of one core,
-   best of --repeat, uniform-track cache cleared before every solve), and their agreement;
+   structured method vs ``method="dense"`` side by side in this run, their runs interleaved
+   (CPU time of one core, best of --repeat structured and --repeat/3 dense runs, caches
+   cleared before every solve), and their agreement;
 2. ``trackdeg sweep`` over 10-300 km/h in 5 km/h steps (59 speeds), wall time of the whole
    command including start-up, --jobs 1 and 2;
 3. a ``measured``-mode period of 60 supports, every one different;
@@ -48,27 +49,42 @@ def best_cpu(fn, repeat: int) -> float:  # noqa: ANN001
     return min(times)
 
 
+def _interleaved(fns: dict[str, object], repeat: int, every: dict[str, int]) -> dict[str, float]:
+    """Best CPU time [s] of each ``fns[name]()``, the runs interleaved round by round (name runs
+    in every ``every[name]``-th round), so that a drift of the machine's speed hits all alike."""
+    times: dict[str, list[float]] = {name: [] for name in fns}
+    for i in range(repeat):
+        for name, fn in fns.items():
+            if i % every.get(name, 1) == 0:
+                clear_caches()
+                t0 = time.process_time()
+                fn()  # type: ignore[operator]
+                times[name].append(time.process_time() - t0)
+    return {name: min(t) for name, t in times.items()}
+
+
 def target1(repeat: int) -> dict:
     track = hotspot_track(RAIL, NOMINAL_SUPPORT, [0.25], 7, 25)
     v = 300 / 3.6
-    fast = SolverSettings(harmonics=1)
-    dense = SolverSettings(harmonics=1, method="dense")
-    solve(track, WHEEL, v, fast)  # warm imports
-    t_fast = best_cpu(lambda: solve(track, WHEEL, v, fast), repeat)
-    t_fast_nohist = best_cpu(lambda: solve(track, WHEEL, v, SolverSettings(harmonics=1, histories=False)), repeat)
-    t_dense = best_cpu(lambda: solve(track, WHEEL, v, dense), max(1, repeat // 3))
-    dense_nohist = SolverSettings(harmonics=1, method="dense", histories=False)
-    t_dense_nohist = best_cpu(lambda: solve(track, WHEEL, v, dense_nohist), max(1, repeat // 3))
-    a = solve(track, WHEEL, v, fast)
-    b = solve(track, WHEEL, v, dense)
+    settings = {
+        "fast": SolverSettings(harmonics=1),
+        "fast_nohist": SolverSettings(harmonics=1, histories=False),
+        "dense": SolverSettings(harmonics=1, method="dense"),
+        "dense_nohist": SolverSettings(harmonics=1, method="dense", histories=False),
+    }
+    solve(track, WHEEL, v, settings["fast"])  # warm imports
+    fns = {name: (lambda s=s: solve(track, WHEEL, v, s)) for name, s in settings.items()}
+    best = _interleaved(fns, repeat, {"dense": 3, "dense_nohist": 3})
+    a = solve(track, WHEEL, v, settings["fast"])
+    b = solve(track, WHEEL, v, settings["dense"])
     agree = float(np.max(np.abs(a.energy - b.energy) / b.energy))
     return {
-        "structured_ms": 1e3 * t_fast,
-        "structured_without_histories_ms": 1e3 * t_fast_nohist,
-        "dense_ms": 1e3 * t_dense,
-        "speedup": t_dense / t_fast,
-        "dense_without_histories_ms": 1e3 * t_dense_nohist,
-        "speedup_without_histories": t_dense_nohist / t_fast_nohist,
+        "structured_ms": 1e3 * best["fast"],
+        "structured_without_histories_ms": 1e3 * best["fast_nohist"],
+        "dense_ms": 1e3 * best["dense"],
+        "speedup": best["dense"] / best["fast"],
+        "dense_without_histories_ms": 1e3 * best["dense_nohist"],
+        "speedup_without_histories": best["dense_nohist"] / best["fast_nohist"],
         "max_rel_difference": agree,
         "frequency_nodes": a.settings["frequency_nodes_energy"],
     }
