@@ -64,6 +64,9 @@ def run_case(km: float | None, runner: str, jobs: int, workdir: Path, dask_worke
         from distributed import Client, LocalCluster
 
         from trackdeg.pipeline import evaluate_network
+        from trackdeg.runtime import malloc_environment
+
+        os.environ.update(malloc_environment())  # the workers' allocator, as docker-compose.yml sets it
 
         with LocalCluster(n_workers=dask_workers, threads_per_worker=1, processes=True,
                           dashboard_address=None) as cluster, Client(cluster) as client:

@@ -223,6 +223,9 @@ def test_compose_file_services_images_ports_environment() -> None:
     assert "recordings:/recordings" in worker["volumes"]
     assert services["dask-worker"]["image"] == worker["image"] == services["dask-scheduler"]["image"]
     assert services["dask-worker"]["environment"]["PREFECT_API_URL"] == env["PREFECT_API_URL"]
+    from trackdeg.runtime import malloc_environment
+
+    assert malloc_environment().items() <= services["dask-worker"]["environment"].items()
     assert {"pgdata", "recordings"} <= set(compose["volumes"])
     init_sql = (REPO / "docker" / "initdb" / "01-databases.sql").read_text()
     assert "CREATE DATABASE prefect" in init_sql

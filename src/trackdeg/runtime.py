@@ -11,16 +11,20 @@ keeps such blocks on the heap and the heap's top pages mapped:
 - ``M_TRIM_THRESHOLD`` = 128 MiB: free memory at the heap top before it is given back.
 
 Measured effect on the development VM: single kernel steps (``prepare``, ``apply``) ran
-1.5-4x faster in isolation; whole solves gained between nothing and ~20 %, inside the VM's
-run-to-run noise (``benchmarks/bench_solver.py`` against ``--allocator default``: 12.7 vs
-13.1 ms for the nominal hotspot in one pair of runs, see docs/PERFORMANCE.md).
+1.5-4x faster in isolation; a single solve in a fresh process gained between nothing and
+~20 %, inside the VM's run-to-run noise (``benchmarks/bench_solver.py`` against
+``--allocator default``, see docs/PERFORMANCE.md); worker processes that solve for minutes
+gained most (Dask, below).
 
 The cost is memory: a process may keep up to the trim threshold of freed heap per malloc
 arena (one per thread that allocates, up to 8 per core), and fragmentation below the top can
 pin more. So this is applied only in processes trackdeg owns: the ``trackdeg`` command (when
 ``trackdeg.cli`` is imported) and the solver's own worker processes; importing the library
-(``trackdeg.model``, ``trackdeg.pipeline``, the flows) never changes the allocator, and Dask
-workers are left as their operator started them. Only glibc (Linux) has these knobs;
+(``trackdeg.model``, ``trackdeg.pipeline``, the flows) never changes the allocator. Dask
+workers get the same values from their environment (:func:`malloc_environment`, set for the
+``dask-worker`` service in ``docker-compose.yml``): without them the 100 km run's solves on a
+one-worker ``LocalCluster`` took 31.8 s, with them 19.8 and 18.3 s (``benchmarks/bench_flow.py
+--km 100 --dask-compare``, three runs of this session). Only glibc (Linux) has these knobs;
 elsewhere :func:`tune_allocator` does nothing and returns False.
 """
 
@@ -85,6 +89,13 @@ def tune_allocator(mmap_threshold: int = MMAP_THRESHOLD, top_pad: int = TOP_PAD,
             _applied.pop(name, None)
             ok = False
     return ok
+
+
+def malloc_environment() -> dict[str, str]:
+    """The same thresholds as glibc environment variables, for processes trackdeg does not
+    start itself (Dask workers: ``docker-compose.yml`` sets them; glibc reads them at start)."""
+    return {"MALLOC_MMAP_THRESHOLD_": str(MMAP_THRESHOLD), "MALLOC_TOP_PAD_": str(TOP_PAD),
+            "MALLOC_TRIM_THRESHOLD_": str(TRIM_THRESHOLD)}
 
 
 def allocator_settings() -> dict[str, int]:
