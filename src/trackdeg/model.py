@@ -321,8 +321,6 @@ class _StructuredKernel(_Kernel):
         ref = track.reference
         self.diff = np.array([i for i, s in enumerate(track.supports) if s != ref], dtype=int)
         lay = self.lay
-        # phases exp(-j 2 pi q_n d_i / N): (M, r)
-        self.phi = np.exp(-2j * np.pi * np.outer(lay.cls, self.diff) / self.N)
         self.diff_arrays = tuple(a[self.diff] for a in self.arrays)
         # where each entry of the (N, b, b) class blocks goes in the (M, M) matrix
         b = lay.members.shape[1]
@@ -332,6 +330,7 @@ class _StructuredKernel(_Kernel):
         # Phi_qi = exp(-j 2 pi q d_i / N) (N, r), and where harmonic m sits in the flattened
         # (class, member) layout: slot[m] = q_m b + a_m
         self._phic = np.exp(-2j * np.pi * np.outer(np.arange(self.N), self.diff) / self.N)
+        self.phi = self._phic[lay.cls]  # (M, r): exp(-j 2 pi q_n d_i / N) per harmonic
         slot = np.empty(self.M, dtype=int)
         slot[lay.members[lay.mask]] = np.flatnonzero(lay.mask.ravel())
         self._harmonic_slot = slot
