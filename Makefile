@@ -34,6 +34,7 @@ demo: install
 
 bench: install
 	$(BIN)/python benchmarks/bench_solver.py
+	$(BIN)/python benchmarks/bench_kernel.py
 
 study: install
 	$(BIN)/trackdeg study all --out study
