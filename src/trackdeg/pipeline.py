@@ -284,7 +284,6 @@ class EvaluationOutcome:
         Time relative to the wheel passing the degraded support [s].
     rail_displacement_m, sleeper_displacement_m : ndarray of float64
         Rail and sleeper displacement at the softest degraded support [m], positive down.
-
     degraded_index : int
         Index of that support in the profile lists.
     solve_s : float
