@@ -268,7 +268,7 @@ def test_dense_and_structured_agree(name: str, speed_kmh: float) -> None:
     b = solve(track, WHEEL, speed_kmh * KMH, SolverSettings(harmonics=1, method="dense"), _with_uniform=False)
     np.testing.assert_allclose(a.energy, b.energy, rtol=1e-8)
     # both methods watch the same diag(Theta), so they refine the same frequency panels and
-    # agree to rounding (measured: E_i 2.4e-13, force harmonics 1.8e-11 N at worst)
+    # agree to rounding (measured: E_i 2.4e-13, force harmonics 3.6e-11 N at worst)
     np.testing.assert_allclose(a.contact_force_harmonics, b.contact_force_harmonics, rtol=1e-8, atol=1e-8)
 
 
