@@ -339,6 +339,7 @@ class _StructuredKernel(_Kernel):
         self._class_space = self.diff.size > self.LOW_RANK_MAX and 2 * self.diff.size >= self.N
         r = self.diff.size
         self._core_by_dft = r * (r + self.N) > 4.0 * self.N * max(np.log2(self.N), 1.0)  # see class_core
+        self._diff_lag = np.mod(self.diff[:, None] - self.diff[None, :], self.N)  # (d_i - d_k) mod N
         self._circulant = np.mod(np.arange(self.N)[:, None] - np.arange(self.N)[None, :], self.N)
 
     def _uniform(self, omega: np.ndarray, shift: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -388,8 +389,7 @@ class _StructuredKernel(_Kernel):
         Gref = support_dynamic_stiffness(*self.ref_arrays, omega)
         dG = Gd - Gref[:, None]  # (K, r)
         c = np.fft.ifft(Y, axis=-1) * self.N  # c_p = sum_q Y_q exp(j 2 pi q p / N)
-        lag = np.mod(self.diff[:, None] - self.diff[None, :], self.N)
-        Kmat = c[:, lag]  # (K, r, r)
+        Kmat = c[:, self._diff_lag]  # (K, r, r)
         A = self.lstar * np.eye(r)[None] + dG[:, :, None] * Kmat
         return np.linalg.inv(A) * dG[:, None, :]  # (l* I + dG K)^-1 diag(dG)
 
@@ -432,6 +432,7 @@ class _StructuredKernel(_Kernel):
                 prep["Ahat"], prep["C"] = self._class_system(omega, Y)
         elif self.diff.size:
             prep["Z"] = self._woodbury(omega, Y)
+            prep["PZ"] = np.matmul(self._phic[None], prep["Z"])  # Phi Z (K, N, r), for apply and integral
         return prep
 
     def apply(self, prep: dict[str, np.ndarray], rhs: np.ndarray) -> np.ndarray:
@@ -453,8 +454,7 @@ class _StructuredKernel(_Kernel):
             coef += (self.N * np.linalg.solve(prep["Ahat"], cg)).transpose(0, 2, 1)
         elif self.diff.size:
             vf = yf @ self._phic.conj()  # (K, P, r)
-            zvf = np.matmul(vf, prep["Z"].transpose(0, 2, 1))  # (K, P, r)
-            coef += zvf @ self._phic.T
+            coef += np.matmul(vf, prep["PZ"].transpose(0, 2, 1))  # (Phi Z) V f per class
         out = self._to_harmonics(dd[:, None] * f[None] - y[:, None] * coef[..., None])  # (K, P, M)
         return out[:, 0] if rhs.ndim == 1 else out
 
@@ -466,7 +466,7 @@ class _StructuredKernel(_Kernel):
             zdiag = np.einsum("kqq->kq", prep["Zhat"])
         elif self.diff.size:
             # (Phi Z Phi^H)[q, q] = sum_ij Phi[q, i] Z[i, j] conj(Phi[q, j])
-            zdiag = (np.matmul(self._phic[None], prep["Z"]) * self._phic.conj()[None]).sum(axis=-1)
+            zdiag = (prep["PZ"] * self._phic.conj()[None]).sum(axis=-1)
         else:
             zdiag = None
         if zdiag is not None:
@@ -490,9 +490,7 @@ class _StructuredKernel(_Kernel):
         K, r = Z.shape[0], self.diff.size
         N = self.N
         if not self._core_by_dft:
-            phic = self._phic  # (N, r)
-            left = np.matmul(phic[None], Z)  # (K, N, r)
-            return (left.reshape(K * N, r) @ phic.conj().T).reshape(K, N, N)
+            return (prep["PZ"].reshape(K * N, r) @ self._phic.conj().T).reshape(K, N, N)
         full = np.zeros((K, N, N), dtype=complex)
         full[:, self.diff[:, None], self.diff[None, :]] = Z
         return np.fft.ifft(np.fft.fft(full, axis=1), axis=2) * N  # (K, q, p)
@@ -524,9 +522,9 @@ class _StructuredKernel(_Kernel):
         acc[rows, cols] = blocks.reshape(-1)[src]
         if r:
             # few: sum_k w_k (U_k Z_k)(V_k) as one (M x K r)(K r x M) product (BLAS-bound)
-            Z, yh = prep["Z"], self._to_harmonics(y)
+            yh = self._to_harmonics(y)
             # U_k Z_k = y_n (Phi Z_k)[q_n, :]: the (N r) product per node, then gathered by class
-            pz = np.matmul(self._phic[None], Z)[:, self.lay.cls, :]  # (K, M, r)
+            pz = prep["PZ"][:, self.lay.cls, :]  # (K, M, r)
             L = np.ascontiguousarray(((weight[:, None] * yh)[:, :, None] * pz).transpose(1, 0, 2))  # (M, K, r)
             R = yh[:, None, :] * self.phi.conj().T[None, :, :]  # (K, r, M)
             acc -= L.reshape(self.M, K * r) @ R.reshape(K * r, self.M)
