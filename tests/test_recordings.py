@@ -404,6 +404,35 @@ def test_rrd_default_blueprint(rrd: rec.RrdContents) -> None:
         } <= views
 
 
+def test_rrd_columns_equal_the_sdk_archetypes() -> None:
+    """The writer's ready-made Arrow columns are what the SDK's archetypes build: same Arrow
+    type (non-null flags included), same values, same component descriptor."""
+    import rerun as rr
+
+    values = np.array([0.5, -1.25, 3.0e-7, np.nan])
+    (sdk_scalars,) = rr.Scalars.columns(scalars=values)
+    ours = rec._scalars_column(values)
+    assert ours.component_descriptor() == sdk_scalars.component_descriptor()
+    ours_arrow, sdk_arrow = ours.as_arrow_array(), sdk_scalars.as_arrow_array()
+    assert ours_arrow.type == sdk_arrow.type
+    assert ours_arrow.offsets.equals(sdk_arrow.offsets)
+    np.testing.assert_array_equal(ours_arrow.flatten().to_numpy(), sdk_arrow.flatten().to_numpy())  # NaN == NaN
+
+    (sdk_name,) = rr.SeriesLines(names="E_i up_freight_80kmh [J]").as_component_batches()
+    (our_name,) = rec._series_name("E_i up_freight_80kmh [J]")
+    assert our_name.component_descriptor() == sdk_name.component_descriptor()
+    assert our_name.as_arrow_array().equals(sdk_name.as_arrow_array())
+
+    bars = rec._BarValues()
+    for energy in (np.array([1.0, 2.5, 0.125]), np.linspace(0.0, 1.0, 33), np.array([7.0])):
+        (sdk_bar,) = rr.BarChart(energy).as_component_batches()
+        ours_bar = bars.row(energy)
+        assert sdk_bar.component_descriptor() == rr.BarChart.descriptor_values()
+        assert ours_bar.type == sdk_bar.as_arrow_array().type
+        assert ours_bar.equals(sdk_bar.as_arrow_array())
+        assert ours_bar.get_total_buffer_size() < 200 + 8 * len(energy)  # its own buffers, no shared tail
+
+
 def test_rrd_recording_id_follows_run_key(tmp_path: Path, run: dict) -> None:
     again = write_rrd(tmp_path / "again.rrd", run["summary"], run["tracks"][:1], [])
     assert read_rrd(again).recording_id == read_rrd(run["rrd"]).recording_id

@@ -916,6 +916,156 @@ def _hotspot_markdown(e: EvaluationRecord, labels: list[str]) -> str:
     )
 
 
+class _ArrowBatch:
+    """A ready ``pyarrow`` array as a Rerun ``ComponentBatchLike`` (the SDK's protocol: an object
+    with ``as_arrow_array()``). Logged through ``rr.ComponentColumn`` / ``rr.DescribedComponentBatch``
+    it goes to the native layer as is, without the archetype constructors' per-call conversion
+    and validation (~70 us per Scalars column, ~450 us per BarChart tensor, measured on the
+    100 km network's 965 evaluations). The arrays are built here with the exact Arrow types
+    the archetypes produce; ``tests/test_recordings.py`` checks both paths give the same file
+    contents."""
+
+    __slots__ = ("array",)
+
+    def __init__(self, array: Any) -> None:
+        self.array = array
+
+    def as_arrow_array(self) -> Any:
+        return self.array
+
+
+def _scalars_column(values: np.ndarray) -> Any:
+    """``rr.Scalars.columns(scalars=values)``: one float64 scalar per row."""
+    import pyarrow as pa
+    import rerun as rr
+
+    return rr.ComponentColumn(rr.Scalars.descriptor_scalars(), _ArrowBatch(pa.array(values, type=pa.float64())))
+
+
+def _series_name(name: str) -> list[Any]:
+    """``rr.SeriesLines(names=name)`` as component batches (logged static: the legend name)."""
+    import pyarrow as pa
+    import rerun as rr
+
+    names = _ArrowBatch(pa.array([name], type=pa.utf8()))
+    return [rr.DescribedComponentBatch(names, rr.SeriesLines.descriptor_names())]
+
+
+_TENSOR_F64 = 11  # type code of the F64 variant of the TensorData buffer union (rerun.datatypes.TensorBuffer)
+
+
+class _BarValues:
+    """Builds ``BarChart:values`` (TensorData) Arrow arrays: one row = ``rr.BarChart(values)``'s
+    values (shape ``[len]``, no dimension names, an F64 buffer). The Arrow type is read once from
+    the SDK itself; the constant parts (the empty union variants, the one-row type id and
+    offset buffers) are built once per writer."""
+
+    def __init__(self) -> None:
+        import pyarrow as pa
+        import rerun as rr
+
+        (batch,) = rr.BarChart(np.zeros(1)).as_component_batches()
+        self.type = batch.as_arrow_array().type
+        union = self.type.field("buffer").type
+        self.union_type = union
+        self.f64 = next(k for k in range(union.num_fields) if union.type_codes[k] == _TENSOR_F64)
+        self.f64_type = union.field(self.f64).type
+        self.empty = [pa.array([], type=union.field(k).type) for k in range(union.num_fields)]
+        self.union_buffers = [None, pa.array([_TENSOR_F64], type=pa.int8()).buffers()[1],
+                              pa.array([0], type=pa.int32()).buffers()[1]]  # fmt: skip
+        self.shape_type = self.type.field("shape").type
+        self.names = pa.nulls(1, type=self.type.field("names").type)
+        self.one = pa.array(np.array([0, 1], dtype=np.int32))
+
+    def row(self, values: np.ndarray) -> Any:
+        """A one-row struct array (its own buffers: a slice of a bigger array would export all of them)."""
+        import pyarrow as pa
+
+        values = np.asarray(values, dtype=np.float64)
+        children = list(self.empty)
+        ends = pa.array(np.array([0, len(values)], dtype=np.int32))
+        children[self.f64] = pa.ListArray.from_arrays(ends, pa.array(values), type=self.f64_type)
+        # from_buffers, not UnionArray.from_dense: that drops the children's non-null flags
+        buffer = pa.Array.from_buffers(self.union_type, 1, self.union_buffers, children=children)
+        shape = pa.ListArray.from_arrays(self.one, pa.array([len(values)], type=pa.uint64()), type=self.shape_type)
+        return pa.StructArray.from_arrays([shape, self.names, buffer], fields=list(self.type))
+
+
+def _log_along(rec: Any, entity: str, chainage_mm: np.ndarray, sleepers: np.ndarray, values: np.ndarray,
+               name: str) -> None:
+    """A series on the ``chainage`` [mm] and ``sleeper`` timelines, with its legend name (static)."""
+    import rerun as rr
+
+    rec.log(entity, _series_name(name), static=True)
+    rec.send_columns(
+        entity,
+        indexes=[rr.TimeColumn("chainage", sequence=chainage_mm), rr.TimeColumn("sleeper", sequence=sleepers)],
+        columns=[_scalars_column(values)],
+    )
+
+
+def _log_over_time(rec: Any, entity: str, time_s: np.ndarray, values: np.ndarray, name: str) -> None:
+    """A series on the ``time`` timeline [s], with its legend name (static)."""
+    import rerun as rr
+
+    rec.log(entity, _series_name(name), static=True)
+    rec.send_columns(entity, indexes=[rr.TimeColumn("time", duration=time_s)], columns=[_scalars_column(values)])
+
+
+def _log_tracks(rec: Any, tracks: Sequence[TrackRecord], names: _Names) -> None:
+    for t in tracks:
+        root = f"tracks/{names.track_path(t.line_id, t.track)}"
+        mm = _mm(t.chainage_m)
+        _log_along(rec, f"{root}/stiffness", mm, t.sleeper, t.stiffness_MN_per_m, "stiffness [MN/m]")
+        _log_along(rec, f"{root}/baseline", mm, t.sleeper, t.baseline_MN_per_m, "baseline [MN/m]")
+        _log_along(rec, f"{root}/r", mm, t.sleeper, t.r, "r [-]")
+
+
+def _log_hotspots(rec: Any, evaluations: Sequence[EvaluationRecord], names: _Names) -> None:
+    """Every ``hotspots/<id>/...`` entity of ``evaluations``."""
+    import rerun as rr
+
+    by_hotspot: dict[int, list[EvaluationRecord]] = {}
+    for e in evaluations:
+        by_hotspot.setdefault(e.hotspot_id, []).append(e)
+    bars = _BarValues()
+    for hid, evals in by_hotspot.items():
+        root = f"hotspots/{hid}"
+        labels = [names.label[id(e)] for e in evals]
+        rec.log(f"{root}/info", rr.TextDocument(_hotspot_markdown(evals[0], labels), media_type="text/markdown"),
+                static=True)  # fmt: skip
+        for e, label in zip(evals, labels, strict=True):
+            mm = _mm(e.chainage_m)
+            _log_along(rec, f"{root}/energy/{label}", mm, e.sleepers, e.energy_J, f"E_i {label} [J]")
+            # DD_i lies between supports i and i+1: logged at their mid chainage and at sleeper i
+            mid = _mm(0.5 * (e.chainage_m[:-1] + e.chainage_m[1:]))
+            _log_along(rec, f"{root}/dd/{label}", mid, e.sleepers[:-1], e.dd_J, f"DD_i {label} [J]")
+            _log_over_time(rec, f"{root}/contact_force/{label}", e.contact_time_s, e.contact_force_N,
+                           f"F_c {label} [N]")  # fmt: skip
+            _log_over_time(rec, f"{root}/displacement/rail/{label}", e.history_time_s, e.rail_displacement_m,
+                           f"rail {label} [m]")  # fmt: skip
+            _log_over_time(rec, f"{root}/displacement/sleeper/{label}", e.history_time_s, e.sleeper_displacement_m,
+                           f"sleeper {label} [m]")  # fmt: skip
+            rec.send_columns(
+                f"{root}/energy_by_speed/{names.group[id(e)]}",
+                indexes=[rr.TimeColumn("speed_kmh", sequence=[round(e.speed_kmh)])],
+                columns=[rr.ComponentColumn(rr.BarChart.descriptor_values(), _ArrowBatch(bars.row(e.energy_J)))],
+            )  # = rr.BarChart(e.energy_J) at speed_kmh
+        by_group: dict[str, list[EvaluationRecord]] = {}
+        for e in evals:
+            by_group.setdefault(names.group[id(e)], []).append(e)
+        for group, same in by_group.items():
+            speeds = np.array([round(e.speed_kmh) for e in same], dtype=np.int64)
+            for metric, attr in (("rms", "rms_J"), ("mdd", "mdd_J"), ("rms_dd", "rms_dd_J")):
+                entity = f"{root}/indicators/{metric}/{group}"
+                rec.log(entity, _series_name(f"{metric} {group} [J]"), static=True)
+                rec.send_columns(
+                    entity,
+                    indexes=[rr.TimeColumn("speed_kmh", sequence=speeds)],
+                    columns=[_scalars_column(np.array([getattr(e, attr) for e in same]))],
+                )
+
+
 def write_rrd(
     path: str | os.PathLike[str],
     summary: RunSummary,
@@ -941,63 +1091,8 @@ def write_rrd(
         rec.send_recording_name(f"trackdeg run {summary.run_id}")
         rec.send_recording_start_time_nanos(summary.t0_ns)
         rec.log("run/summary", rr.TextDocument(_summary_markdown(summary), media_type="text/markdown"), static=True)
-
-        def along(entity: str, chainage_mm: np.ndarray, sleepers: np.ndarray, values: np.ndarray, name: str) -> None:
-            rec.log(entity, rr.SeriesLines(names=name), static=True)
-            rec.send_columns(
-                entity,
-                indexes=[rr.TimeColumn("chainage", sequence=chainage_mm), rr.TimeColumn("sleeper", sequence=sleepers)],
-                columns=rr.Scalars.columns(scalars=values),
-            )
-
-        def over_time(entity: str, time_s: np.ndarray, values: np.ndarray, name: str) -> None:
-            rec.log(entity, rr.SeriesLines(names=name), static=True)
-            rec.send_columns(
-                entity, indexes=[rr.TimeColumn("time", duration=time_s)], columns=rr.Scalars.columns(scalars=values)
-            )
-
-        for t in tracks:
-            root = f"tracks/{names.track_path(t.line_id, t.track)}"
-            mm = _mm(t.chainage_m)
-            along(f"{root}/stiffness", mm, t.sleeper, t.stiffness_MN_per_m, "stiffness [MN/m]")
-            along(f"{root}/baseline", mm, t.sleeper, t.baseline_MN_per_m, "baseline [MN/m]")
-            along(f"{root}/r", mm, t.sleeper, t.r, "r [-]")
-
-        by_hotspot: dict[int, list[EvaluationRecord]] = {}
-        for e in evaluations:
-            by_hotspot.setdefault(e.hotspot_id, []).append(e)
-        for hid, evals in by_hotspot.items():
-            root = f"hotspots/{hid}"
-            labels = [names.label[id(e)] for e in evals]
-            rec.log(f"{root}/info", rr.TextDocument(_hotspot_markdown(evals[0], labels), media_type="text/markdown"),
-                    static=True)  # fmt: skip
-            for e, label in zip(evals, labels, strict=True):
-                mm = _mm(e.chainage_m)
-                along(f"{root}/energy/{label}", mm, e.sleepers, e.energy_J, f"E_i {label} [J]")
-                # DD_i lies between supports i and i+1: logged at their mid chainage and at sleeper i
-                mid = _mm(0.5 * (e.chainage_m[:-1] + e.chainage_m[1:]))
-                along(f"{root}/dd/{label}", mid, e.sleepers[:-1], e.dd_J, f"DD_i {label} [J]")
-                over_time(f"{root}/contact_force/{label}", e.contact_time_s, e.contact_force_N, f"F_c {label} [N]")
-                over_time(f"{root}/displacement/rail/{label}", e.history_time_s, e.rail_displacement_m,
-                          f"rail {label} [m]")  # fmt: skip
-                over_time(f"{root}/displacement/sleeper/{label}", e.history_time_s, e.sleeper_displacement_m,
-                          f"sleeper {label} [m]")  # fmt: skip
-                rec.set_time("speed_kmh", sequence=round(e.speed_kmh))
-                rec.log(f"{root}/energy_by_speed/{names.group[id(e)]}", rr.BarChart(e.energy_J))
-                rec.reset_time()
-            groups: dict[str, list[EvaluationRecord]] = {}
-            for e in evals:
-                groups.setdefault(names.group[id(e)], []).append(e)
-            for group, members in groups.items():
-                speeds = np.array([round(e.speed_kmh) for e in members], dtype=np.int64)
-                for metric, attr in (("rms", "rms_J"), ("mdd", "mdd_J"), ("rms_dd", "rms_dd_J")):
-                    entity = f"{root}/indicators/{metric}/{group}"
-                    rec.log(entity, rr.SeriesLines(names=f"{metric} {group} [J]"), static=True)
-                    rec.send_columns(
-                        entity,
-                        indexes=[rr.TimeColumn("speed_kmh", sequence=speeds)],
-                        columns=rr.Scalars.columns(scalars=np.array([getattr(e, attr) for e in members])),
-                    )
+        _log_tracks(rec, tracks, names)
+        _log_hotspots(rec, evaluations, names)
         rec.flush()
         rec.disconnect()
         tmp.replace(path)
