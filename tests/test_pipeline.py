@@ -116,6 +116,14 @@ def test_evaluate_section_is_pure_and_picklable(network: dict[str, Path]) -> Non
     assert sorted(degraded) == list(range(h.first_sleeper, h.last_sleeper + 1))
 
 
+def test_profiles_collected_in_the_mapping_pass_equal_a_pass_of_their_own(network: dict[str, Path]) -> None:
+    mapped = pipeline.load_and_map(network["profile"], network["operations"])
+    alone = pipeline.track_profiles(network["profile"], mapped.network.operations)
+    assert mapped.profiles == alone
+    assert set(alone) == {(s.line_id, s.track) for s in mapped.network.summaries}
+    assert all(len(p.sleeper) == len(p.r) > 0 for p in alone.values())
+
+
 def test_cache_key_is_a_content_key(network: dict[str, Path]) -> None:
     mapped = pipeline.load_and_map(network["profile"], network["operations"])
     jobs = pipeline.evaluation_jobs(mapped)
@@ -156,18 +164,27 @@ def test_a_failing_store_write_leaves_no_recordings(network: dict[str, Path], tm
 @pytest.mark.slow
 def test_dask_cluster_gives_the_same_ranking(network: dict[str, Path], local_run: tuple[str, Path, object],
                                              tmp_path: Path) -> None:
-    """Two Dask worker processes (one thread each) solve what one local process solved."""
+    """Two Dask worker processes (one thread each) solve what one local process solved; the
+    MCAP file, written on a worker there, holds the same messages."""
     from distributed import Client, LocalCluster
+
+    from trackdeg.recordings import read_mcap, read_rrd
 
     url, _, reference = local_run
     dask_url = f"sqlite:///{tmp_path / 'dask.db'}"
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
             Client(cluster) as client:
         result = pipeline.evaluate_network(network["profile"], network["operations"], dask_url, tmp_path / "out",
-                                           dask_address=client, recordings=False)
+                                           dask_address=client)
         assert len(client.scheduler_info()["workers"]) == 2
     assert result.run_key == reference.run_key
     assert ranking_of(dask_url) == ranking_of(url)
+    got, want = read_mcap(result.recordings.mcap), read_mcap(reference.recordings.mcap)
+    assert got.keys() == want.keys()
+    assert len(got["/run/summary"]) == 1  # its times and timings are the run's own
+    for topic in want.keys() - {"/run/summary"}:
+        assert got[topic] == want[topic], topic
+    assert read_rrd(result.recordings.rrd).entity_paths == read_rrd(reference.recordings.rrd).entity_paths
 
 
 def test_too_short_section_is_lengthened_for_its_class(network: dict[str, Path]) -> None:

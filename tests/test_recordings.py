@@ -226,6 +226,15 @@ def test_mcap_is_zstd_compressed(run: dict) -> None:
     assert {c.compression for c in summary.chunk_indexes} == {"zstd"}
 
 
+def test_mcap_bytes_are_the_file(tmp_path: Path, run: dict) -> None:
+    """What a Dask worker returns (:func:`mcap_bytes`) is the file :func:`write_mcap` writes."""
+    data = rec.mcap_bytes(run["summary"], run["tracks"], run["evaluations"])
+    assert data == run["mcap"].read_bytes()
+    copy = rec.write_file_atomically(tmp_path / "copy.mcap", data)
+    assert read_mcap(copy) == read_mcap(run["mcap"])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["copy.mcap"]
+
+
 def test_mcap_summary_round_trip(run: dict) -> None:
     s: RunSummary = run["summary"]
     (message,) = read_mcap(run["mcap"])["/run/summary"]

@@ -3,7 +3,7 @@
 Tasks, in order:
 
 1. ``ingest-and-map`` — :func:`trackdeg.pipeline.load_and_map` (bad input fails here, before
-   anything is written);
+   anything is written; the N1/N3 calibrations run where the solves run);
 2. ``evaluate`` — :func:`trackdeg.pipeline.evaluate_section`, one task per section x traffic
    class (``task.map``), cached on :func:`trackdeg.pipeline.evaluation_cache_key` (section key
    and model content, traffic class, solver version and settings) with persisted results, so a
@@ -11,7 +11,7 @@ Tasks, in order:
 3. ``store`` — :func:`trackdeg.store.write_run` (one transaction, idempotent by run key),
    retried 3 times after 1, 2 and 4 s;
 4. ``recordings`` — MCAP and Rerun files, staged in a temporary folder and moved into
-   ``out_dir`` at the end;
+   ``out_dir`` at the end (on Dask, the MCAP file is written on a worker meanwhile);
 5. ``artifact`` — a markdown artifact ``hotspot-ranking`` with the top hotspots and the
    per-line summary.
 
@@ -94,11 +94,14 @@ def evaluation_task_cache_key(context: TaskRunContext | None, parameters: dict[s
 
 
 @task(name="ingest-and-map", cache_policy=NO_CACHE)
-def ingest_task(profile: str, operations: str, mapping: dict[str, Any]) -> pipeline.MappedNetwork:
+def ingest_task(profile: str, operations: str, mapping: dict[str, Any],
+                dask_address: str | None = None) -> pipeline.MappedNetwork:
     """Validate, ingest and map the network (raises InputError on bad files)."""
     logger = get_run_logger()
-    # N1/N3 calibrations over the local cores (the flow process's shared pool)
-    mapped = pipeline.load_and_map(profile, operations, mapper=pipeline.local_mapper(LOCAL_WORKERS), **mapping)
+    # N1/N3 calibrations on the Dask cluster where the solves run, else over the local cores
+    # (the flow process's shared pool)
+    mapper = pipeline.dask_mapper(dask_address) if dask_address else pipeline.local_mapper(LOCAL_WORKERS)
+    mapped = pipeline.load_and_map(profile, operations, mapper=mapper, **mapping)
     net = mapped.network
     logger.info("mapped %d track(s), %d profile rows, %d section(s) in %.2f s (+ %.2f s profiles)",
                 len(net.summaries), net.n_rows, len(net.sections), mapped.timings["map_s"],
@@ -151,13 +154,15 @@ def store_task(db_url: str | None, inputs: pipeline.StoreInputs) -> Any:
 @task(name="recordings", cache_policy=NO_CACHE)
 def recordings_task(mapped: pipeline.MappedNetwork, outcomes: list[pipeline.EvaluationOutcome],
                     inputs: pipeline.StoreInputs, run_id: int, run_key: str,
-                    out_dir: str, db_url: str | None) -> pipeline.RecordingPaths:
-    """Write ``run-<id>.mcap`` / ``.rrd`` into a staging folder, then move them into ``out_dir``."""
+                    out_dir: str, db_url: str | None, dask_address: str | None = None) -> pipeline.RecordingPaths:
+    """Write ``run-<id>.mcap`` / ``.rrd`` into a staging folder, then move them into ``out_dir``
+    (with ``dask_address``, the MCAP file is written on a worker of that cluster meanwhile)."""
     t0 = time.perf_counter()
     staging = pipeline.staging_dir_for(out_dir)
     try:
         ids = pipeline.store_hotspot_ids(db_url, run_id)
-        staged = pipeline.build_recordings(mapped, outcomes, inputs, run_id, run_key, staging, ids)
+        staged = pipeline.build_recordings(mapped, outcomes, inputs, run_id, run_key, staging, ids,
+                                           dask_address=dask_address)
         paths = pipeline.publish_recordings(staged, out_dir)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
@@ -274,7 +279,7 @@ def rank_network(profile: str, operations: str, db_url: str | None = None, out_d
     dask_address = dask_address or get_settings().dask_address
     started = datetime.now(UTC)
     t0 = time.perf_counter()
-    mapped = ingest_task(profile, operations, {"mode": mode})
+    mapped = ingest_task(profile, operations, {"mode": mode}, dask_address)
     jobs = pipeline.evaluation_jobs(mapped)
     _report("total", len(jobs))
     t1 = time.perf_counter()
@@ -291,7 +296,7 @@ def rank_network(profile: str, operations: str, db_url: str | None = None, out_d
     paths = None
     if recordings:
         paths = recordings_task(quote(mapped), quote(outcomes), quote(inputs), outcome.run_id, outcome.run_key,
-                                str(Path(out_dir)), db_url)
+                                str(Path(out_dir)), db_url, dask_address)
     timings["recordings_s"] = time.perf_counter() - t3
     timings["total_s"] = time.perf_counter() - t0
     result = pipeline.NetworkResult(outcome.run_id, outcome.run_key, outcome.created, len(mapped.sections),

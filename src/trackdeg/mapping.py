@@ -10,11 +10,12 @@ written). Peak memory: one chunk + one track + the sections found.
 from __future__ import annotations
 
 import io
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from trackdeg.ingest import DEFAULT_CHUNK_ROWS, TrackOperations, _parse_operations, iter_profile
+from trackdeg.ingest import DEFAULT_CHUNK_ROWS, TrackOperations, TrackProfile, _parse_operations, iter_profile
 from trackdeg.ingest_errors import InputError, Problem, ProblemLog
 from trackdeg.sections import (
     DEFAULT_HALF_WINDOW,
@@ -22,6 +23,7 @@ from trackdeg.sections import (
     DEFAULT_THRESHOLD,
     LengthsFunction,
     Section,
+    TrackAnalysis,
     TrackSummary,
     analyse_track,
     build_sections,
@@ -65,11 +67,14 @@ def map_network(
     n3: int | None = None,
     lengths: LengthsFunction | None = None,
     chunk_rows: int = DEFAULT_CHUNK_ROWS,
+    on_track: Callable[[TrackProfile, TrackAnalysis, TrackOperations | None], None] | None = None,
 ) -> NetworkMap:
     """Validate both files and map every track's hotspots to sections.
 
     N1/N3 are ``n1``/``n3`` if given, else ``lengths(...)`` (default: the solver's
-    calibration) for the fastest traffic class of each track. Raises
+    calibration) for the fastest traffic class of each track. ``on_track(track, analysis,
+    operations)`` is called for every track of clean files, as it streams past (what a caller
+    wants kept of the whole profile, without a second pass). Raises
     :class:`~trackdeg.ingest_errors.InputError` with the problems of both files.
     """
     ops_path = Path(operations_path)
@@ -100,6 +105,8 @@ def map_network(
         if not (ops_log.ok and prof_log.ok):
             continue  # the results are discarded anyway: keep validating only
         ops = operations.get(track.key)
+        if on_track is not None:
+            on_track(track, analysis, ops)
         for hotspot in analysis.hotspots:
             for direction in track_directions(ops):
                 sections.extend(build_sections(

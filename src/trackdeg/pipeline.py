@@ -42,7 +42,8 @@ import tempfile
 import threading
 import time
 import warnings
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field, fields, replace
 from datetime import UTC, datetime
 from pathlib import Path
@@ -137,7 +138,8 @@ class MappedNetwork:
     parameters : dict
         The mapping parameters that change the result (part of the run key).
     timings : dict
-        ``map_s`` (validation, ingest and sections) and ``profiles_s`` [s].
+        ``map_s`` (validation, ingest and sections) and ``profiles_s`` (the stored profiles,
+        built during the mapping pass) [s].
     """
 
     network: NetworkMap
@@ -172,31 +174,37 @@ def _decimate_indices(stiffness: np.ndarray, max_points: int) -> tuple[int, np.n
     return step, np.asarray(idx, dtype=int)
 
 
+def track_profile_data(prof: Any, analysis: Any, ops: TrackOperations | None,
+                       max_points: int = MAX_PROFILE_POINTS) -> TrackProfileData:
+    """The decimated stiffness, baseline and r profile of one track (a
+    :class:`~trackdeg.ingest.TrackProfile` and its :func:`~trackdeg.sections.analyse_track`)."""
+    k = prof.ballast_stiffness
+    step, idx = _decimate_indices(k, max_points)
+    return TrackProfileData(
+        line_id=prof.line_id, track=prof.track, step=step,
+        sleeper=tuple(int(s) for s in prof.sleeper[idx]),
+        chainage_m=tuple(float(x) for x in prof.chainage[idx]),
+        # N/m -> MN/m
+        stiffness_MN_per_m=tuple(float(x) / _N_PER_M_PER_MN_PER_M for x in k[idx]),
+        baseline_MN_per_m=tuple(float(x) / _N_PER_M_PER_MN_PER_M for x in analysis.baseline[idx]),
+        r=tuple(float(x) for x in analysis.r[idx]),
+        sleeper_spacing_m=ops.sleeper_spacing if ops is not None else 0.6,
+    )
+
+
 def track_profiles(profile_path: str | Path, operations: dict[tuple[str, str], TrackOperations], *,
                    half_window: int = DEFAULT_HALF_WINDOW, threshold: float = DEFAULT_THRESHOLD,
                    merge_gap: int = DEFAULT_MERGE_GAP,
                    max_points: int = MAX_PROFILE_POINTS) -> dict[tuple[str, str], TrackProfileData]:
-    """The decimated stiffness, baseline and r profile of every track of a validated profile
-    file (a second streaming pass; :class:`NetworkMap` keeps summaries only)."""
+    """:func:`track_profile_data` of every track of a validated profile file, in a streaming
+    pass of its own (:func:`load_and_map` collects them during its mapping pass instead)."""
     from trackdeg.ingest import iter_profile
     from trackdeg.sections import analyse_track
 
     out: dict[tuple[str, str], TrackProfileData] = {}
     for prof in iter_profile(profile_path, operations):
         analysis = analyse_track(prof, half_window=half_window, threshold=threshold, merge_gap=merge_gap)
-        k = prof.ballast_stiffness
-        step, idx = _decimate_indices(k, max_points)
-        ops = operations.get(prof.key)
-        out[prof.key] = TrackProfileData(
-            line_id=prof.line_id, track=prof.track, step=step,
-            sleeper=tuple(int(s) for s in prof.sleeper[idx]),
-            chainage_m=tuple(float(x) for x in prof.chainage[idx]),
-            # N/m -> MN/m
-            stiffness_MN_per_m=tuple(float(x) / _N_PER_M_PER_MN_PER_M for x in k[idx]),
-            baseline_MN_per_m=tuple(float(x) / _N_PER_M_PER_MN_PER_M for x in analysis.baseline[idx]),
-            r=tuple(float(x) for x in analysis.r[idx]),
-            sleeper_spacing_m=ops.sleeper_spacing if ops is not None else 0.6,
-        )
+        out[prof.key] = track_profile_data(prof, analysis, operations.get(prof.key), max_points)
     return out
 
 
@@ -224,12 +232,18 @@ def load_and_map(profile_path: str | Path, operations_path: str | Path, *, mode:
         map_network(profile_path, operations_path, mode=mode, half_window=half_window, threshold=threshold,
                     merge_gap=merge_gap, lengths=record)
         prime_network_lengths(keys, mapper)
+    profiles: dict[tuple[str, str], TrackProfileData] = {}
+    profile_s = [0.0]
+
+    def keep_profile(prof: Any, analysis: Any, ops: TrackOperations | None) -> None:
+        t = time.perf_counter()
+        profiles[prof.key] = track_profile_data(prof, analysis, ops)
+        profile_s[0] += time.perf_counter() - t
+
     network = map_network(profile_path, operations_path, mode=mode, half_window=half_window,
-                          threshold=threshold, merge_gap=merge_gap, n1=n1, n3=n3)
-    t1 = time.perf_counter()
-    profiles = track_profiles(profile_path, network.operations, half_window=half_window,
-                              threshold=threshold, merge_gap=merge_gap)
+                          threshold=threshold, merge_gap=merge_gap, n1=n1, n3=n3, on_track=keep_profile)
     t2 = time.perf_counter()
+    t1 = t2 - profile_s[0]
     parameters = {"mode": mode, "half_window": half_window, "threshold": threshold,
                   "merge_gap": merge_gap, "n1": n1, "n3": n3,
                   "harmonics": PIPELINE_SOLVER_SETTINGS.harmonics,
@@ -547,22 +561,42 @@ def local_mapper(n_jobs: int) -> Callable[..., list[Any]]:
     return mapper
 
 
-def dask_mapper(address: str | Any) -> Callable[..., list[Any]]:
-    """``mapper(func, items)`` on a Dask cluster (an address or a ``distributed.Client``)."""
+@contextmanager
+def dask_client(address: str | Any) -> Iterator[Any]:
+    """A ``distributed.Client`` for ``address``: the one given (left open) or a new one (closed after)."""
+    from distributed import Client
+
+    if isinstance(address, Client):
+        yield address
+        return
+    client = Client(address)
+    try:
+        yield client
+    finally:
+        client.close()
+
+
+#: Items per Dask task in :func:`dask_mapper` (N1/N3 calibrations: ~50 ms each; Dask's client
+#: spends ~2-3 ms of CPU per task, which on a small machine competes with the workers).
+DASK_MAP_BATCH_SIZE = 4
+
+
+def _apply_all(func: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
+    return [func(x) for x in items]
+
+
+def dask_mapper(address: str | Any, batch_size: int = DASK_MAP_BATCH_SIZE) -> Callable[..., list[Any]]:
+    """``mapper(func, items)`` on a Dask cluster (an address or a ``distributed.Client``), in
+    tasks of ``batch_size`` items; results in the items' order."""
 
     def mapper(func: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
-        from distributed import Client
-
         items = list(items)
         if not items:
             return []
-        own = not isinstance(address, Client)
-        client = Client(address) if own else address
-        try:
-            return client.gather(client.map(func, items, pure=False))
-        finally:
-            if own:
-                client.close()
+        batches = [items[i:i + batch_size] for i in range(0, len(items), batch_size)]
+        with dask_client(address) as client:
+            results = client.gather(client.map(_apply_all, [func] * len(batches), batches, pure=False))
+        return [r for batch in results for r in batch]
 
     return mapper
 
@@ -590,13 +624,11 @@ def _solve_jobs(batch: list[tuple[Section, TrafficClass]]) -> list[EvaluationOut
 def _solve_on_dask(jobs: Sequence[tuple[Section, TrafficClass]], address: str | Any,
                    progress: Callable[[int], None] | None,
                    batch_size: int = DASK_BATCH_SIZE) -> list[EvaluationOutcome]:
-    from distributed import Client, as_completed
+    from distributed import as_completed
 
     jobs = list(jobs)
     batches = [jobs[i:i + batch_size] for i in range(0, len(jobs), batch_size)]
-    own = not isinstance(address, Client)
-    client = Client(address) if own else address
-    try:
+    with dask_client(address) as client:
         futures = client.map(_solve_jobs, batches, pure=False)
         index = {f.key: i for i, f in enumerate(futures)}
         out: list[list[EvaluationOutcome] | None] = [None] * len(futures)
@@ -605,10 +637,7 @@ def _solve_on_dask(jobs: Sequence[tuple[Section, TrafficClass]], address: str | 
             out[i] = fut.result()
             if progress:
                 progress(len(batches[i]))
-        return [o for batch in out if batch is not None for o in batch]
-    finally:
-        if own:
-            client.close()
+    return [o for batch in out if batch is not None for o in batch]
 
 
 # --------------------------------------------------------------------------------------
@@ -693,19 +722,40 @@ def store_hotspot_ids(url: str | None, run_id: int) -> dict[str, int]:
 
 def build_recordings(mapped: MappedNetwork, outcomes: Sequence[EvaluationOutcome], store_inputs: StoreInputs,
                      run_id: int, run_key: str, staging_dir: str | Path,
-                     hotspot_ids: dict[str, int] | None = None) -> RecordingPaths:
+                     hotspot_ids: dict[str, int] | None = None, *,
+                     dask_address: str | Any | None = None) -> RecordingPaths:
     """Step 4: write ``run-<id>.mcap`` and ``run-<id>.rrd`` (:mod:`trackdeg.recordings`) into
     ``staging_dir`` (a temporary folder; :func:`publish_recordings` moves them to the output
     folder). ``hotspot_ids``: key -> store id (:func:`store_hotspot_ids`), so the channels
-    ``/hotspot/<id>/...`` carry the store's ids."""
+    ``/hotspot/<id>/...`` carry the store's ids.
+
+    With ``dask_address`` (an address or a ``distributed.Client``), the MCAP file is written on
+    a worker of that cluster (its workers are idle once the solves are done; its bytes come
+    back) while this process writes the Rerun file: the two then take the time of the longer
+    one. The files are the same either way.
+    """
     from trackdeg import recordings as rec
 
     summary, tracks, evaluations = rec.from_pipeline(mapped, outcomes, store_inputs, run_id=run_id,
                                                      run_key=run_key, hotspot_ids=hotspot_ids)
     mcap, rrd = rec.recording_paths(staging_dir, run_id)
-    rec.write_mcap(mcap, summary, tracks, evaluations)
-    rec.write_rrd(rrd, summary, tracks, evaluations)
+    if dask_address is None:
+        rec.write_mcap(mcap, summary, tracks, evaluations)
+        rec.write_rrd(rrd, summary, tracks, evaluations)
+        return RecordingPaths(mcap, rrd)
+    with dask_client(dask_address) as client:
+        (records,) = client.scatter([(summary, tracks, evaluations)], hash=False)  # one piece: one worker
+        future = client.submit(_mcap_bytes, records, pure=False)
+        rec.write_rrd(rrd, summary, tracks, evaluations)
+        rec.write_file_atomically(mcap, future.result())
+        del future, records
     return RecordingPaths(mcap, rrd)
+
+
+def _mcap_bytes(records: tuple[Any, Any, Any]) -> bytes:
+    from trackdeg.recordings import mcap_bytes
+
+    return mcap_bytes(*records)
 
 
 def staging_dir_for(out_dir: str | Path) -> Path:
@@ -848,7 +898,8 @@ def evaluate_network(profile: str | Path, operations: str | Path, db_url: str | 
         staging = staging_dir_for(out_dir)
         try:
             ids = store_hotspot_ids(db_url, outcome.run_id)
-            staged = build_recordings(mapped, outcomes, inputs, outcome.run_id, outcome.run_key, staging, ids)
+            staged = build_recordings(mapped, outcomes, inputs, outcome.run_id, outcome.run_key, staging, ids,
+                                      dask_address=dask_address)
             paths = publish_recordings(staged, out_dir)
         finally:
             shutil.rmtree(staging, ignore_errors=True)

@@ -54,6 +54,7 @@ A default blueprint opens on a run-summary tab, a tracks tab and one tab per hot
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import math
 import os
@@ -64,7 +65,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
@@ -672,84 +673,106 @@ def write_mcap(
     The file is written next to ``path`` under a temporary name and renamed when complete, so
     ``path`` never holds a partial file.
     """
-    from mcap.writer import CompressionType, Writer
-
-    from trackdeg.schemas import load_schema
-
     path = Path(path)
-    names = _Names.of(tracks, evaluations)
-    t0 = summary.t0_ns
     tmp = _atomic_target(path)
     try:
         with tmp.open("wb") as stream:
-            writer = Writer(stream, compression=CompressionType.ZSTD)
-            writer.start(profile="", library=f"trackdeg recordings {RECORDINGS_VERSION}")
-            schema_ids = {
-                key: writer.register_schema(
-                    name=f"trackdeg.{name}",
-                    encoding="jsonschema",
-                    data=json.dumps(load_schema(name, RECORDINGS_VERSION), separators=(",", ":")).encode("utf-8"),
-                )
-                for key, name in SCHEMA_NAMES.items()
-            }
-            writer.add_metadata(
-                "trackdeg",
-                {
-                    "run_id": str(summary.run_id),
-                    "run_key": summary.run_key,
-                    "created_at": summary.created_at.isoformat(),
-                    "layout_version": RECORDINGS_VERSION,
-                    "log_time_rule": LOG_TIME_RULE,
-                },
-            )
-
-            def channel(topic: str, kind: str, **meta: str) -> int:
-                return writer.register_channel(
-                    topic=topic, message_encoding="json", schema_id=schema_ids[kind], metadata=meta
-                )
-
-            def add(channel_id: int, log_time: int, message: dict[str, Any], sequence: int) -> None:
-                writer.add_message(
-                    channel_id, log_time=log_time, data=_dumps(message), publish_time=log_time, sequence=sequence
-                )
-
-            add(channel("/run/summary", "summary"), t0, summary_message(summary), 0)
-            for t in tracks:
-                cid = channel(f"/track/{names.track_path(t.line_id, t.track)}/stiffness", "stiffness",
-                              line_id=t.line_id, track=t.track)  # fmt: skip
-                stiffness, baseline, ratio = _nums(t.stiffness_MN_per_m), _nums(t.baseline_MN_per_m), _nums(t.r)
-                for i, (sleeper, chainage) in enumerate(zip(t.sleeper.tolist(), t.chainage_m.tolist(), strict=True)):
-                    message = {
-                        "line_id": t.line_id,
-                        "track": t.track,
-                        "sleeper": sleeper,
-                        "chainage_m": chainage,
-                        "stiffness_MN_per_m": stiffness[i],
-                        "baseline_MN_per_m": baseline[i],
-                        "r": ratio[i],
-                    }
-                    add(cid, log_time_ns(t0, chainage), message, i)
-            hotspot_channels: dict[int, tuple[int, int]] = {}
-            sequence: dict[int, int] = {}
-            for e in evaluations:
-                if e.hotspot_id not in hotspot_channels:
-                    meta = {"line_id": e.line_id, "track": e.track,
-                            "first_sleeper": str(e.first_sleeper), "last_sleeper": str(e.last_sleeper)}  # fmt: skip
-                    hotspot_channels[e.hotspot_id] = (
-                        channel(f"/hotspot/{e.hotspot_id}/dissipation", "dissipation", **meta),
-                        channel(f"/hotspot/{e.hotspot_id}/response", "response", **meta),
-                    )
-                d_id, r_id = hotspot_channels[e.hotspot_id]
-                seq = sequence.get(e.hotspot_id, 0)
-                sequence[e.hotspot_id] = seq + 1
-                when = log_time_ns(t0, float(np.min(e.chainage_m)))
-                add(d_id, when, dissipation_message(e), seq)
-                add(r_id, when, response_message(e), seq)
-            writer.finish()
+            _write_mcap_stream(stream, summary, tracks, evaluations)
         tmp.replace(path)
     finally:
         tmp.unlink(missing_ok=True)
     return path
+
+
+def mcap_bytes(summary: RunSummary, tracks: Sequence[TrackRecord], evaluations: Sequence[EvaluationRecord]) -> bytes:
+    """The bytes :func:`write_mcap` writes, in memory (for writing the file in another process,
+    e.g. on a Dask worker: :func:`write_file_atomically` then stores them)."""
+    stream = io.BytesIO()
+    _write_mcap_stream(stream, summary, tracks, evaluations)
+    return stream.getvalue()
+
+
+def write_file_atomically(path: str | os.PathLike[str], data: bytes) -> Path:
+    """Write ``data`` to ``path`` under a temporary name beside it, then rename it into place."""
+    path = Path(path)
+    tmp = _atomic_target(path)
+    try:
+        tmp.write_bytes(data)
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def _write_mcap_stream(
+    stream: IO[bytes], summary: RunSummary, tracks: Sequence[TrackRecord], evaluations: Sequence[EvaluationRecord]
+) -> None:
+    from mcap.writer import CompressionType, Writer
+
+    from trackdeg.schemas import load_schema
+
+    names = _Names.of(tracks, evaluations)
+    t0 = summary.t0_ns
+    writer = Writer(stream, compression=CompressionType.ZSTD)
+    writer.start(profile="", library=f"trackdeg recordings {RECORDINGS_VERSION}")
+    schema_ids = {
+        key: writer.register_schema(
+            name=f"trackdeg.{name}",
+            encoding="jsonschema",
+            data=json.dumps(load_schema(name, RECORDINGS_VERSION), separators=(",", ":")).encode("utf-8"),
+        )
+        for key, name in SCHEMA_NAMES.items()
+    }
+    writer.add_metadata(
+        "trackdeg",
+        {
+            "run_id": str(summary.run_id),
+            "run_key": summary.run_key,
+            "created_at": summary.created_at.isoformat(),
+            "layout_version": RECORDINGS_VERSION,
+            "log_time_rule": LOG_TIME_RULE,
+        },
+    )
+
+    def channel(topic: str, kind: str, **meta: str) -> int:
+        return writer.register_channel(topic=topic, message_encoding="json", schema_id=schema_ids[kind], metadata=meta)
+
+    def add(channel_id: int, log_time: int, message: dict[str, Any], seq: int) -> None:
+        writer.add_message(channel_id, log_time=log_time, data=_dumps(message), publish_time=log_time, sequence=seq)
+
+    add(channel("/run/summary", "summary"), t0, summary_message(summary), 0)
+    for t in tracks:
+        cid = channel(f"/track/{names.track_path(t.line_id, t.track)}/stiffness", "stiffness",
+                      line_id=t.line_id, track=t.track)  # fmt: skip
+        stiffness, baseline, ratio = _nums(t.stiffness_MN_per_m), _nums(t.baseline_MN_per_m), _nums(t.r)
+        for i, (sleeper, chainage) in enumerate(zip(t.sleeper.tolist(), t.chainage_m.tolist(), strict=True)):
+            message = {
+                "line_id": t.line_id,
+                "track": t.track,
+                "sleeper": sleeper,
+                "chainage_m": chainage,
+                "stiffness_MN_per_m": stiffness[i],
+                "baseline_MN_per_m": baseline[i],
+                "r": ratio[i],
+            }
+            add(cid, log_time_ns(t0, chainage), message, i)
+    hotspot_channels: dict[int, tuple[int, int]] = {}
+    sequence: dict[int, int] = {}
+    for e in evaluations:
+        if e.hotspot_id not in hotspot_channels:
+            meta = {"line_id": e.line_id, "track": e.track,
+                    "first_sleeper": str(e.first_sleeper), "last_sleeper": str(e.last_sleeper)}  # fmt: skip
+            hotspot_channels[e.hotspot_id] = (
+                channel(f"/hotspot/{e.hotspot_id}/dissipation", "dissipation", **meta),
+                channel(f"/hotspot/{e.hotspot_id}/response", "response", **meta),
+            )
+        d_id, r_id = hotspot_channels[e.hotspot_id]
+        seq = sequence.get(e.hotspot_id, 0)
+        sequence[e.hotspot_id] = seq + 1
+        when = log_time_ns(t0, float(np.min(e.chainage_m)))
+        add(d_id, when, dissipation_message(e), seq)
+        add(r_id, when, response_message(e), seq)
+    writer.finish()
 
 
 def _open_mcap(path: str | os.PathLike[str]) -> Path:
