@@ -124,6 +124,19 @@ def test_profiles_collected_in_the_mapping_pass_equal_a_pass_of_their_own(networ
     assert all(len(p.sleeper) == len(p.r) > 0 for p in alone.values())
 
 
+def test_dask_batch_size_balances_and_bounds() -> None:
+    assert pipeline.dask_batch_size(10, 2) == pipeline.DASK_BATCH_SIZE  # small runs: the floor
+    assert pipeline.dask_batch_size(965, 2) == 31  # 32 tasks, 16 per worker
+    assert pipeline.dask_batch_size(965, 1) == 61
+    assert pipeline.dask_batch_size(100_000, 2) == pipeline.DASK_MAX_BATCH_SIZE
+    per_worker, floor, ceiling = pipeline.DASK_TASKS_PER_WORKER, pipeline.DASK_BATCH_SIZE, pipeline.DASK_MAX_BATCH_SIZE
+    for n, w in [(965, 2), (9432, 4), (50, 8), (1, 1), (3000, 3)]:
+        b = pipeline.dask_batch_size(n, w)
+        assert floor <= b <= ceiling
+        assert -(-n // b) <= per_worker * w or b == ceiling  # at most 16 tasks per worker...
+        assert b == floor or -(-n // (b - 1)) > per_worker * w  # ...with the smallest batches that give it
+
+
 def test_cache_key_is_a_content_key(network: dict[str, Path]) -> None:
     mapped = pipeline.load_and_map(network["profile"], network["operations"])
     jobs = pipeline.evaluation_jobs(mapped)

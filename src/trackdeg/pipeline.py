@@ -611,10 +611,22 @@ def solve_batch(jobs: Sequence[tuple[Section, TrafficClass]], n_jobs: int = 1) -
     return list(_local_pool(n_jobs).map(_solve_job, jobs, chunksize=chunk))
 
 
-#: Solves per Dask task: Dask's per-task cost (scheduling, a round trip, the section's pickle:
-#: ~1-3 ms) is a tenth of a solve; batches of this many, a fraction of a second each, still
-#: balance over the workers.
+#: Solves per Dask task, at least: Dask's per-task cost (scheduling, a round trip, the
+#: section's pickle: ~1-3 ms, and ~5 ms of the client's and scheduler's CPU) is a tenth of a
+#: solve. Above that, tasks are sized to give each worker DASK_TASKS_PER_WORKER of them
+#: (at most DASK_MAX_BATCH_SIZE solves each): enough to balance, few enough that the client
+#: and scheduler, which share the machine with the workers on a LocalCluster, stay idle.
+#: Measured on the 100 km network (965 solves, 2 workers): batches of 8 / 16 / 32 took 7.6 /
+#: 7.4 / 7.2 s with 0.80 / 0.65 / 0.50 s of client CPU.
 DASK_BATCH_SIZE = 8
+DASK_MAX_BATCH_SIZE = 64
+DASK_TASKS_PER_WORKER = 16
+
+
+def dask_batch_size(n_jobs: int, n_workers: int) -> int:
+    """Solves per Dask task for ``n_jobs`` solves on ``n_workers`` worker threads."""
+    per_task = -(-n_jobs // (DASK_TASKS_PER_WORKER * max(1, n_workers)))  # ceil
+    return max(DASK_BATCH_SIZE, min(DASK_MAX_BATCH_SIZE, per_task))
 
 
 def _solve_jobs(batch: list[tuple[Section, TrafficClass]]) -> list[EvaluationOutcome]:
@@ -623,12 +635,14 @@ def _solve_jobs(batch: list[tuple[Section, TrafficClass]]) -> list[EvaluationOut
 
 def _solve_on_dask(jobs: Sequence[tuple[Section, TrafficClass]], address: str | Any,
                    progress: Callable[[int], None] | None,
-                   batch_size: int = DASK_BATCH_SIZE) -> list[EvaluationOutcome]:
+                   batch_size: int | None = None) -> list[EvaluationOutcome]:
     from distributed import as_completed
 
     jobs = list(jobs)
-    batches = [jobs[i:i + batch_size] for i in range(0, len(jobs), batch_size)]
     with dask_client(address) as client:
+        if batch_size is None:
+            batch_size = dask_batch_size(len(jobs), sum(client.nthreads().values()))
+        batches = [jobs[i:i + batch_size] for i in range(0, len(jobs), batch_size)]
         futures = client.map(_solve_jobs, batches, pure=False)
         index = {f.key: i for i, f in enumerate(futures)}
         out: list[list[EvaluationOutcome] | None] = [None] * len(futures)
