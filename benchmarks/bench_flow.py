@@ -6,6 +6,7 @@ seconds per step and peak memory, on the sample network and on synthetic network
     .venv/bin/python benchmarks/bench_flow.py --km 100 --batch 10  # 10 solves per Prefect task
     .venv/bin/python benchmarks/bench_flow.py --km 20 --runner plain --jobs 2
     .venv/bin/python benchmarks/bench_flow.py --km 20 --dask-compare   # 1 vs 2 Dask workers
+    .venv/bin/python benchmarks/bench_flow.py --km 100 --no-sample --dask-compare --repeat 3
 
 Each case runs in its own Python process (fresh temporary Prefect server, empty task cache,
 fresh SQLite store), so its peak RSS (``ru_maxrss``) is the case's own. Runners:
@@ -13,7 +14,8 @@ fresh SQLite store), so its peak RSS (``ru_maxrss``) is the case's own. Runners:
 - ``prefect`` (default): the ``rank-network`` flow, ``ThreadPoolTaskRunner(--jobs)``;
 - ``plain``: :func:`trackdeg.pipeline.evaluate_network`, ``--jobs`` forked processes;
 - ``--dask-compare``: the plain pipeline on a ``distributed.LocalCluster`` of 1 then 2 worker
-  processes (one thread each).
+  processes (one thread each); with ``--repeat N`` the pair N times, alternating, and the
+  whole-run and per-step speed-ups of each pair and their median.
 
 Steps: ``map_s`` (validation, ingest and sections, with the N1/N3 calibration), ``profiles_s``
 (second pass for the stored profiles), ``solve_s``, ``store_s``, ``recordings_s``; ``total_s``
@@ -26,6 +28,7 @@ import argparse
 import json
 import os
 import resource
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -116,6 +119,12 @@ def spawn_case(km: float | None, runner: str, jobs: int, dask_workers: int = 0, 
         return json.loads(line)
 
 
+def dask_speedup(one: dict[str, Any], two: dict[str, Any]) -> dict[str, Any]:
+    """Time with 1 worker / time with 2, per step and for the whole run (``total_s``)."""
+    steps = {"map": "map_s", "solve": "solve_s", "store": "store_s", "recordings": "recordings_s", "total": "total_s"}
+    return {"case": one["case"], **{k: one[v] / two[v] for k, v in steps.items() if two.get(v)}}
+
+
 def show(rows: list[dict[str, Any]]) -> None:
     """The figures as a table."""
     cols = ["case", "runner", "sections", "evaluations", "evaluations_per_s", "map_s", "profiles_s", "solve_s",
@@ -132,6 +141,7 @@ def main() -> None:
     parser.add_argument("--runner", choices=["prefect", "plain"], default="prefect")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--dask-compare", action="store_true", help="1 vs 2 Dask worker processes")
+    parser.add_argument("--repeat", type=int, default=1, help="with --dask-compare: this many 1-then-2 pairs")
     parser.add_argument("--batch", type=int, default=0,
                         help="solves per Prefect evaluate task (flow batch_size; 0 = the flow's automatic choice)")
     parser.add_argument("--json", type=Path, help="write the figures here")
@@ -145,15 +155,29 @@ def main() -> None:
         return
     cases: list[float | None] = ([] if args.no_sample else [None]) + (args.km or ([] if args.no_sample else [100.0]))
     rows = []
+    speedups: list[dict[str, Any]] = []
     for km in cases:
-        if args.dask_compare:
-            rows += [spawn_case(km, "plain", 1, dask_workers=n) for n in (1, 2)]
-        else:
-            rows.append(spawn_case(km, args.runner, args.jobs, batch=args.batch))
-        show(rows[-2:] if args.dask_compare else rows[-1:])
-        sys.stdout.flush()
+        for _ in range(args.repeat if args.dask_compare else 1):
+            if args.dask_compare:
+                pair = [spawn_case(km, "plain", 1, dask_workers=n) for n in (1, 2)]
+                rows += pair
+                speedups.append(dask_speedup(pair[0], pair[1]))
+                show(pair)
+                print("speed-up 1 -> 2 workers:", " ".join(f"{k}={v:.2f}" for k, v in speedups[-1].items()
+                                                           if k != "case"))
+            else:
+                rows.append(spawn_case(km, args.runner, args.jobs, batch=args.batch))
+                show(rows[-1:])
+            sys.stdout.flush()
     print()
     show(rows)
+    if speedups:
+        print()
+        for case in dict.fromkeys(s["case"] for s in speedups):
+            mine = [s for s in speedups if s["case"] == case]
+            print(f"{case}: median speed-up over {len(mine)} pair(s):",
+                  " ".join(f"{k}={statistics.median(s[k] for s in mine):.2f}" for k in mine[0] if k != "case"),
+                  "| whole run each:", ", ".join(f"{s['total']:.2f}" for s in mine))
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
 
