@@ -18,8 +18,9 @@ fresh SQLite store), so its peak RSS (``ru_maxrss``) is the case's own. Runners:
   whole-run and per-step speed-ups of each pair and their median.
 
 Steps: ``map_s`` (validation, ingest and sections, with the N1/N3 calibration), ``profiles_s``
-(second pass for the stored profiles), ``solve_s``, ``store_s``, ``recordings_s``; ``total_s``
-excludes the Prefect server start, which ``wall_s`` includes.
+(the stored profiles, built during the mapping pass; before 2026-12-15 a second pass over the
+file), ``solve_s``, ``store_s``, ``recordings_s``; ``total_s`` excludes the Prefect server start,
+which ``wall_s`` includes.
 """
 
 from __future__ import annotations

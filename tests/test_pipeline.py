@@ -120,6 +120,8 @@ def test_profiles_collected_in_the_mapping_pass_equal_a_pass_of_their_own(networ
     mapped = pipeline.load_and_map(network["profile"], network["operations"])
     alone = pipeline.track_profiles(network["profile"], mapped.network.operations)
     assert mapped.profiles == alone
+    # with a mapper: a first pass with placeholder lengths collects the calibration keys
+    assert pipeline.load_and_map(network["profile"], network["operations"], mapper=map).profiles == alone
     assert set(alone) == {(s.line_id, s.track) for s in mapped.network.summaries}
     assert all(len(p.sleeper) == len(p.r) > 0 for p in alone.values())
 
@@ -135,6 +137,45 @@ def test_dask_batch_size_balances_and_bounds() -> None:
         assert floor <= b <= ceiling
         assert -(-n // b) <= per_worker * w or b == ceiling  # at most 16 tasks per worker...
         assert b == floor or -(-n // (b - 1)) > per_worker * w  # ...with the smallest batches that give it
+
+
+def test_dask_mapper_keeps_the_order_over_uneven_batches() -> None:
+    from distributed import Client, LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cluster, \
+            Client(cluster) as client:
+        items = [(i, -i) for i in range(11)]
+        assert pipeline.dask_mapper(client, batch_size=3)(sum, items) == [0] * 11
+        assert pipeline.dask_mapper(client, batch_size=4)(abs, range(-5, 6)) == [abs(i) for i in range(-5, 6)]
+        assert pipeline.dask_mapper(client)(abs, []) == []
+    with pytest.raises(ValueError, match="batch_size"):
+        pipeline.dask_mapper("tcp://127.0.0.1:1", batch_size=0)
+
+
+def test_mcap_falls_back_to_this_process_when_the_cluster_fails(network: dict[str, Path], tmp_path: Path,
+                                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    from distributed import Client, LocalCluster
+
+    from trackdeg.recordings import read_mcap
+
+    url = f"sqlite:///{tmp_path / 'store.db'}"
+    reference = pipeline.evaluate_network(network["profile"], network["operations"], url, tmp_path / "ref")
+
+    def broken(records: object) -> bytes:
+        raise OSError("worker lost")
+
+    monkeypatch.setattr(pipeline, "_mcap_bytes", broken)  # in-process workers run the patched function
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster, \
+            Client(cluster) as client, pytest.warns(RuntimeWarning, match="worker lost"):
+        again = pipeline.evaluate_network(network["profile"], network["operations"], url, tmp_path / "out",
+                                          dask_address=client)
+    assert not again.created  # the same run, found in the store
+    got, want = read_mcap(again.recordings.mcap), read_mcap(reference.recordings.mcap)
+    assert got.keys() == want.keys()
+    for topic in want.keys() - {"/run/summary"}:
+        assert got[topic] == want[topic], topic
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [f"run-{again.run_id}.mcap",
+                                                                   f"run-{again.run_id}.rrd"]
 
 
 def test_cache_key_is_a_content_key(network: dict[str, Path]) -> None:
@@ -179,17 +220,20 @@ def test_dask_cluster_gives_the_same_ranking(network: dict[str, Path], local_run
                                              tmp_path: Path) -> None:
     """Two Dask worker processes (one thread each) solve what one local process solved; the
     MCAP file, written on a worker there, holds the same messages."""
-    from distributed import Client, LocalCluster
+    from dask.utils import key_split
+    from distributed import Client, LocalCluster, get_task_stream
 
     from trackdeg.recordings import read_mcap, read_rrd
 
     url, _, reference = local_run
     dask_url = f"sqlite:///{tmp_path / 'dask.db'}"
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
-            Client(cluster) as client:
+            Client(cluster) as client, get_task_stream(client) as tasks:
         result = pipeline.evaluate_network(network["profile"], network["operations"], dask_url, tmp_path / "out",
                                            dask_address=client)
         assert len(client.scheduler_info()["workers"]) == 2
+    ran = {key_split(t["key"]) for t in tasks.data}  # (the calibrations are cached here already)
+    assert {"solve_jobs", "mcap_bytes"} <= ran, ran  # key_split drops the leading "_"
     assert result.run_key == reference.run_key
     assert ranking_of(dask_url) == ranking_of(url)
     got, want = read_mcap(result.recordings.mcap), read_mcap(reference.recordings.mcap)

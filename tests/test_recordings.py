@@ -14,6 +14,7 @@ from pathlib import Path
 
 import jsonschema
 import numpy as np
+import pyarrow as pa
 import pytest
 from typer.testing import CliRunner
 
@@ -432,14 +433,55 @@ def test_rrd_columns_equal_the_sdk_archetypes() -> None:
     assert our_name.component_descriptor() == sdk_name.component_descriptor()
     assert our_name.as_arrow_array().equals(sdk_name.as_arrow_array())
 
-    bars = rec._BarValues()
-    for energy in (np.array([1.0, 2.5, 0.125]), np.linspace(0.0, 1.0, 33), np.array([7.0])):
-        (sdk_bar,) = rr.BarChart(energy).as_component_batches()
-        ours_bar = bars.row(energy)
-        assert sdk_bar.component_descriptor() == rr.BarChart.descriptor_values()
-        assert ours_bar.type == sdk_bar.as_arrow_array().type
-        assert ours_bar.equals(sdk_bar.as_arrow_array())
-        assert ours_bar.get_total_buffer_size() < 200 + 8 * len(energy)  # its own buffers, no shared tail
+    arrays = [np.array([1.0, 2.5, 0.125]), np.linspace(0.0, 1.0, 33), np.array([7.0])]
+    ours_bars = rec._BarValues().rows(arrays)
+    sdk_bars = [rr.BarChart(a).as_component_batches()[0] for a in arrays]
+    assert {b.component_descriptor() for b in sdk_bars} == {rr.BarChart.descriptor_values()}
+    sdk_arrow = pa.concat_arrays([b.as_arrow_array() for b in sdk_bars])
+    assert ours_bars.type == sdk_arrow.type
+    assert ours_bars.equals(sdk_arrow)
+    assert ours_bars.get_total_buffer_size() < 400 + 8 * sum(map(len, arrays))  # its own buffers only
+
+
+def _same(a: object, b: object) -> bool:
+    """Deep equality of read-back values, NaN equal to NaN."""
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)
+    if isinstance(a, float) and isinstance(b, float):
+        return a == b or (np.isnan(a) and np.isnan(b))
+    if isinstance(a, list | tuple) and isinstance(b, list | tuple):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    return a == b
+
+
+def test_rrd_file_equals_one_written_through_the_archetypes(tmp_path: Path, run: dict,
+                                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    """The same recording written with the SDK's archetype constructors instead of the writer's
+    own Arrow columns: same contents, same chunks per entity."""
+    import rerun as rr
+    from rerun.chunk import RrdReader
+
+    def chunks_per_entity(path: Path) -> dict[tuple[str, bool], int]:
+        reader = RrdReader(path)
+        out: dict[tuple[str, bool], int] = {}
+        for chunk in reader.stream(store=reader.recordings()[0]):
+            key = (chunk.entity_path, chunk.is_static)
+            out[key] = out.get(key, 0) + 1
+        return out
+
+    monkeypatch.setattr(rec, "_scalars_column", lambda values: list(rr.Scalars.columns(scalars=values))[0])
+    monkeypatch.setattr(rec, "_series_name", lambda name: rr.SeriesLines(names=name))
+    monkeypatch.setattr(rec._BarValues, "rows", lambda self, arrays: pa.concat_arrays(
+        [rr.BarChart(a).as_component_batches()[0].as_arrow_array() for a in arrays]))
+    reference = write_rrd(tmp_path / "archetypes.rrd", run["summary"], run["tracks"], run["evaluations"])
+    got, want = read_rrd(run["rrd"]), read_rrd(reference)
+    assert got.entity_paths == want.entity_paths
+    assert _same(got.temporal, want.temporal)
+    assert _same(got.static, want.static)
+    assert sorted(map(str, got.views)) == sorted(map(str, want.views))
+    assert chunks_per_entity(run["rrd"]) == chunks_per_entity(reference)
 
 
 def test_rrd_recording_id_follows_run_key(tmp_path: Path, run: dict) -> None:

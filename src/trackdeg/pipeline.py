@@ -35,6 +35,7 @@ Units: SI inside (m, m/s, N, J); the store's and recordings' field names carry t
 from __future__ import annotations
 
 import atexit
+import functools
 import hashlib
 import math
 import shutil
@@ -52,7 +53,7 @@ from typing import Any
 import numpy as np
 
 from trackdeg.errors import ConvergenceWarning
-from trackdeg.ingest import TrackOperations, TrafficClass
+from trackdeg.ingest import TrackOperations, TrackProfile, TrafficClass
 from trackdeg.mapping import NetworkMap, map_network
 from trackdeg.model import (
     SOLVER_VERSION,
@@ -68,6 +69,7 @@ from trackdeg.sections import (
     DEFAULT_MERGE_GAP,
     DEFAULT_THRESHOLD,
     Section,
+    TrackAnalysis,
 )
 
 #: The pipeline's solver settings: one sleeper harmonic, validated within 0.5 % of nh = 8 on
@@ -174,7 +176,7 @@ def _decimate_indices(stiffness: np.ndarray, max_points: int) -> tuple[int, np.n
     return step, np.asarray(idx, dtype=int)
 
 
-def track_profile_data(prof: Any, analysis: Any, ops: TrackOperations | None,
+def track_profile_data(prof: TrackProfile, analysis: TrackAnalysis, ops: TrackOperations | None,
                        max_points: int = MAX_PROFILE_POINTS) -> TrackProfileData:
     """The decimated stiffness, baseline and r profile of one track (a
     :class:`~trackdeg.ingest.TrackProfile` and its :func:`~trackdeg.sections.analyse_track`)."""
@@ -235,7 +237,7 @@ def load_and_map(profile_path: str | Path, operations_path: str | Path, *, mode:
     profiles: dict[tuple[str, str], TrackProfileData] = {}
     profile_s = [0.0]
 
-    def keep_profile(prof: Any, analysis: Any, ops: TrackOperations | None) -> None:
+    def keep_profile(prof: TrackProfile, analysis: TrackAnalysis, ops: TrackOperations | None) -> None:
         t = time.perf_counter()
         profiles[prof.key] = track_profile_data(prof, analysis, ops)
         profile_s[0] += time.perf_counter() - t
@@ -562,7 +564,7 @@ def local_mapper(n_jobs: int) -> Callable[..., list[Any]]:
 
 
 @contextmanager
-def dask_client(address: str | Any) -> Iterator[Any]:
+def dask_client(address: Any) -> Iterator[Any]:
     """A ``distributed.Client`` for ``address``: the one given (left open) or a new one (closed after)."""
     from distributed import Client
 
@@ -585,9 +587,11 @@ def _apply_all(func: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
     return [func(x) for x in items]
 
 
-def dask_mapper(address: str | Any, batch_size: int = DASK_MAP_BATCH_SIZE) -> Callable[..., list[Any]]:
+def dask_mapper(address: Any, batch_size: int = DASK_MAP_BATCH_SIZE) -> Callable[..., list[Any]]:
     """``mapper(func, items)`` on a Dask cluster (an address or a ``distributed.Client``), in
     tasks of ``batch_size`` items; results in the items' order."""
+    if batch_size < 1:
+        raise ValueError(f"batch_size must be >= 1, got {batch_size}")
 
     def mapper(func: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
         items = list(items)
@@ -595,7 +599,11 @@ def dask_mapper(address: str | Any, batch_size: int = DASK_MAP_BATCH_SIZE) -> Ca
             return []
         batches = [items[i:i + batch_size] for i in range(0, len(items), batch_size)]
         with dask_client(address) as client:
-            results = client.gather(client.map(_apply_all, [func] * len(batches), batches, pure=False))
+            futures = client.map(functools.partial(_apply_all, func), batches, pure=False)
+            try:
+                results = client.gather(futures)
+            finally:
+                client.cancel(futures)
         return [r for batch in results for r in batch]
 
     return mapper
@@ -641,16 +649,20 @@ def _solve_on_dask(jobs: Sequence[tuple[Section, TrafficClass]], address: str | 
     jobs = list(jobs)
     with dask_client(address) as client:
         if batch_size is None:
+            client.wait_for_workers(1)  # a cluster still starting up: size the batches for what is there
             batch_size = dask_batch_size(len(jobs), sum(client.nthreads().values()))
         batches = [jobs[i:i + batch_size] for i in range(0, len(jobs), batch_size)]
         futures = client.map(_solve_jobs, batches, pure=False)
-        index = {f.key: i for i, f in enumerate(futures)}
-        out: list[list[EvaluationOutcome] | None] = [None] * len(futures)
-        for fut in as_completed(futures):
-            i = index[fut.key]
-            out[i] = fut.result()
-            if progress:
-                progress(len(batches[i]))
+        try:
+            index = {f.key: i for i, f in enumerate(futures)}
+            out: list[list[EvaluationOutcome] | None] = [None] * len(futures)
+            for fut in as_completed(futures):
+                i = index[fut.key]
+                out[i] = fut.result()
+                if progress:
+                    progress(len(batches[i]))
+        finally:
+            client.cancel(futures)  # on an error, the rest of the run's solves are not wanted either
     return [o for batch in out if batch is not None for o in batch]
 
 
@@ -760,9 +772,18 @@ def build_recordings(mapped: MappedNetwork, outcomes: Sequence[EvaluationOutcome
     with dask_client(dask_address) as client:
         (records,) = client.scatter([(summary, tracks, evaluations)], hash=False)  # one piece: one worker
         future = client.submit(_mcap_bytes, records, pure=False)
-        rec.write_rrd(rrd, summary, tracks, evaluations)
-        rec.write_file_atomically(mcap, future.result())
-        del future, records
+        try:
+            rec.write_rrd(rrd, summary, tracks, evaluations)
+            try:
+                data = future.result()
+            except Exception as err:  # a lost worker, a broken connection: the file is still wanted
+                warnings.warn(f"MCAP on the Dask cluster failed ({type(err).__name__}: {err}); "
+                              "writing it in this process", RuntimeWarning, stacklevel=2)
+                rec.write_mcap(mcap, summary, tracks, evaluations)
+            else:
+                rec.write_file_atomically(mcap, data)
+        finally:
+            client.cancel([future, records])
     return RecordingPaths(mcap, rrd)
 
 
@@ -879,7 +900,8 @@ def evaluate_network(profile: str | Path, operations: str | Path, db_url: str | 
     jobs : int
         Local solver processes.
     dask_address : str or distributed.Client, optional
-        Solve on this Dask cluster instead.
+        Run the N1/N3 calibrations and the solves on this Dask cluster instead, and write the
+        MCAP file on one of its workers (:func:`build_recordings`).
     recordings : bool
         Write the MCAP and Rerun files.
     progress, on_total : callable, optional

@@ -945,8 +945,9 @@ class _ArrowBatch:
     it goes to the native layer as is, without the archetype constructors' per-call conversion
     and validation (~70 us per Scalars column, ~450 us per BarChart tensor, measured on the
     100 km network's 965 evaluations). The arrays are built here with the exact Arrow types
-    the archetypes produce; ``tests/test_recordings.py`` checks both paths give the same file
-    contents."""
+    the archetypes produce, for the float64 values the records hold;
+    ``tests/test_recordings.py`` checks them against the SDK's arrays, and the file read back
+    against one written through the archetypes."""
 
     __slots__ = ("array",)
 
@@ -978,10 +979,10 @@ _TENSOR_F64 = 11  # type code of the F64 variant of the TensorData buffer union 
 
 
 class _BarValues:
-    """Builds ``BarChart:values`` (TensorData) Arrow arrays: one row = ``rr.BarChart(values)``'s
-    values (shape ``[len]``, no dimension names, an F64 buffer). The Arrow type is read once from
-    the SDK itself; the constant parts (the empty union variants, the one-row type id and
-    offset buffers) are built once per writer."""
+    """Builds ``BarChart:values`` (TensorData) Arrow arrays: row k = the values of
+    ``rr.BarChart(arrays[k])`` for a 1-D float64 array (shape ``[len]``, no dimension names, an
+    F64 buffer; every array logged here is float64: :class:`EvaluationRecord` makes it so). The
+    Arrow type is read once from the SDK itself; the empty union variants are built once."""
 
     def __init__(self) -> None:
         import pyarrow as pa
@@ -989,29 +990,32 @@ class _BarValues:
 
         (batch,) = rr.BarChart(np.zeros(1)).as_component_batches()
         self.type = batch.as_arrow_array().type
-        union = self.type.field("buffer").type
-        self.union_type = union
+        self.union_type = self.type.field("buffer").type
+        union = self.union_type
         self.f64 = next(k for k in range(union.num_fields) if union.type_codes[k] == _TENSOR_F64)
-        self.f64_type = union.field(self.f64).type
         self.empty = [pa.array([], type=union.field(k).type) for k in range(union.num_fields)]
-        self.union_buffers = [None, pa.array([_TENSOR_F64], type=pa.int8()).buffers()[1],
-                              pa.array([0], type=pa.int32()).buffers()[1]]  # fmt: skip
-        self.shape_type = self.type.field("shape").type
-        self.names = pa.nulls(1, type=self.type.field("names").type)
-        self.one = pa.array(np.array([0, 1], dtype=np.int32))
 
-    def row(self, values: np.ndarray) -> Any:
-        """A one-row struct array (its own buffers: a slice of a bigger array would export all of them)."""
+    def rows(self, arrays: Sequence[np.ndarray]) -> Any:
+        """A struct array of ``len(arrays)`` rows with buffers of its own (so a chunk exports
+        only its rows: a slice of a bigger array would export all of it)."""
         import pyarrow as pa
 
-        values = np.asarray(values, dtype=np.float64)
+        n = len(arrays)
+        lengths = np.array([len(a) for a in arrays], dtype=np.int64)
+        offsets = pa.array(np.concatenate(([0], np.cumsum(lengths))).astype(np.int32))
+        values = pa.array(np.concatenate([np.asarray(a, dtype=np.float64) for a in arrays]))
         children = list(self.empty)
-        ends = pa.array(np.array([0, len(values)], dtype=np.int32))
-        children[self.f64] = pa.ListArray.from_arrays(ends, pa.array(values), type=self.f64_type)
+        children[self.f64] = pa.ListArray.from_arrays(offsets, values, type=self.union_type.field(self.f64).type)
+        type_ids = pa.array(np.full(n, _TENSOR_F64, dtype=np.int8))
+        value_offsets = pa.array(np.arange(n, dtype=np.int32))
         # from_buffers, not UnionArray.from_dense: that drops the children's non-null flags
-        buffer = pa.Array.from_buffers(self.union_type, 1, self.union_buffers, children=children)
-        shape = pa.ListArray.from_arrays(self.one, pa.array([len(values)], type=pa.uint64()), type=self.shape_type)
-        return pa.StructArray.from_arrays([shape, self.names, buffer], fields=list(self.type))
+        buffer = pa.Array.from_buffers(self.union_type, n, [None, type_ids.buffers()[1], value_offsets.buffers()[1]],
+                                       children=children)  # fmt: skip
+        shape_type = self.type.field("shape").type
+        shape = pa.ListArray.from_arrays(pa.array(np.arange(n + 1, dtype=np.int32)),
+                                         pa.array(lengths.astype(np.uint64)), type=shape_type)  # fmt: skip
+        names = pa.nulls(n, type=self.type.field("names").type)
+        return pa.StructArray.from_arrays([shape, names, buffer], fields=list(self.type))
 
 
 def _log_along(rec: Any, entity: str, chainage_mm: np.ndarray, sleepers: np.ndarray, values: np.ndarray,
@@ -1069,16 +1073,18 @@ def _log_hotspots(rec: Any, evaluations: Sequence[EvaluationRecord], names: _Nam
                            f"rail {label} [m]")  # fmt: skip
             _log_over_time(rec, f"{root}/displacement/sleeper/{label}", e.history_time_s, e.sleeper_displacement_m,
                            f"sleeper {label} [m]")  # fmt: skip
-            rec.send_columns(
-                f"{root}/energy_by_speed/{names.group[id(e)]}",
-                indexes=[rr.TimeColumn("speed_kmh", sequence=[round(e.speed_kmh)])],
-                columns=[rr.ComponentColumn(rr.BarChart.descriptor_values(), _ArrowBatch(bars.row(e.energy_J)))],
-            )  # = rr.BarChart(e.energy_J) at speed_kmh
         by_group: dict[str, list[EvaluationRecord]] = {}
         for e in evals:
             by_group.setdefault(names.group[id(e)], []).append(e)
         for group, same in by_group.items():
             speeds = np.array([round(e.speed_kmh) for e in same], dtype=np.int64)
+            # one rr.BarChart(E_i) per speed, as one chunk
+            bar_values = _ArrowBatch(bars.rows([e.energy_J for e in same]))
+            rec.send_columns(
+                f"{root}/energy_by_speed/{group}",
+                indexes=[rr.TimeColumn("speed_kmh", sequence=speeds)],
+                columns=[rr.ComponentColumn(rr.BarChart.descriptor_values(), bar_values)],
+            )
             for metric, attr in (("rms", "rms_J"), ("mdd", "mdd_J"), ("rms_dd", "rms_dd_J")):
                 entity = f"{root}/indicators/{metric}/{group}"
                 rec.log(entity, _series_name(f"{metric} {group} [J]"), static=True)
