@@ -428,7 +428,7 @@ def test_rrd_columns_equal_the_sdk_archetypes() -> None:
     assert ours_arrow.offsets.equals(sdk_arrow.offsets)
     np.testing.assert_array_equal(ours_arrow.flatten().to_numpy(), sdk_arrow.flatten().to_numpy())  # NaN == NaN
 
-    (sdk_name,) = rr.SeriesLines(names="E_i up_freight_80kmh [J]").as_component_batches()
+    (sdk_name,) = rr.SeriesLines.columns(names=["E_i up_freight_80kmh [J]"])
     (our_name,) = rec._series_name("E_i up_freight_80kmh [J]")
     assert our_name.component_descriptor() == sdk_name.component_descriptor()
     assert our_name.as_arrow_array().equals(sdk_name.as_arrow_array())
@@ -458,10 +458,25 @@ def _same(a: object, b: object) -> bool:
 
 def test_rrd_file_equals_one_written_through_the_archetypes(tmp_path: Path, run: dict,
                                                             monkeypatch: pytest.MonkeyPatch) -> None:
-    """The same recording written with the SDK's archetype constructors instead of the writer's
-    own Arrow columns: same contents, same chunks per entity."""
+    """The same recording written the SDK's usual way — archetype constructors instead of the
+    writer's own Arrow columns, ``rec.log`` / ``rec.send_columns`` per entity instead of
+    batched ``Chunk.from_columns`` chunks: same contents, same chunks per entity."""
     import rerun as rr
     from rerun.chunk import RrdReader
+
+    class DirectWriter:
+        def __init__(self, stream: object) -> None:
+            self.rec = stream
+
+        def static(self, entity: str, columns: list) -> None:
+            (names,) = columns  # the writer's only static columns: a series' legend name
+            self.rec.log(entity, rr.SeriesLines(names=names.as_arrow_array().flatten()[0].as_py()), static=True)
+
+        def temporal(self, entity: str, indexes: list, columns: list) -> None:
+            self.rec.send_columns(entity, indexes=indexes, columns=columns)
+
+        def flush(self) -> None:
+            pass
 
     def chunks_per_entity(path: Path) -> dict[tuple[str, bool], int]:
         reader = RrdReader(path)
@@ -472,7 +487,8 @@ def test_rrd_file_equals_one_written_through_the_archetypes(tmp_path: Path, run:
         return out
 
     monkeypatch.setattr(rec, "_scalars_column", lambda values: list(rr.Scalars.columns(scalars=values))[0])
-    monkeypatch.setattr(rec, "_series_name", lambda name: rr.SeriesLines(names=name))
+    monkeypatch.setattr(rec, "_series_name", lambda name: list(rr.SeriesLines.columns(names=[name])))
+    monkeypatch.setattr(rec, "_ChunkWriter", DirectWriter)
     monkeypatch.setattr(rec._BarValues, "rows", lambda self, arrays: pa.concat_arrays(
         [rr.BarChart(a).as_component_batches()[0].as_arrow_array() for a in arrays]))
     reference = write_rrd(tmp_path / "archetypes.rrd", run["summary"], run["tracks"], run["evaluations"])

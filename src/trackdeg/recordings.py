@@ -967,12 +967,51 @@ def _scalars_column(values: np.ndarray) -> Any:
 
 
 def _series_name(name: str) -> list[Any]:
-    """``rr.SeriesLines(names=name)`` as component batches (logged static: the legend name)."""
+    """``rr.SeriesLines(names=name)`` as a one-row column (sent static: the legend name)."""
     import pyarrow as pa
     import rerun as rr
 
-    names = _ArrowBatch(pa.array([name], type=pa.utf8()))
-    return [rr.DescribedComponentBatch(names, rr.SeriesLines.descriptor_names())]
+    return [rr.ComponentColumn(rr.SeriesLines.descriptor_names(), _ArrowBatch(pa.array([name], type=pa.utf8())))]
+
+
+class _ChunkWriter:
+    """Sends entities to a recording as ``rerun.chunk.Chunk.from_columns`` chunks, in batches of
+    :attr:`BATCH` with ``rr.send_chunks``. Per entity this takes about half the CPU of
+    ``rec.log`` + ``rec.send_columns`` (16,000 entities with a static name each: 1.65–1.92 →
+    0.95–1.05 s CPU): each batch goes to the native layer in one call, and the static names do
+    not pass through the stream's batcher. The file holds the same chunks either way
+    (``tests/test_recordings.py``)."""
+
+    BATCH = 2048
+
+    def __init__(self, rec: Any) -> None:
+        self.rec = rec
+        self.pending: list[Any] = []
+
+    def static(self, entity: str, columns: Sequence[Any]) -> None:
+        """One static row of ``columns`` (one-row ``ComponentColumn`` s) at ``entity``."""
+        from rerun.chunk import Chunk
+
+        self._add(Chunk.from_columns(entity, [], columns))
+
+    def temporal(self, entity: str, indexes: Sequence[Any], columns: Sequence[Any]) -> None:
+        """``columns`` at ``entity`` on the time columns ``indexes`` (as ``rec.send_columns``)."""
+        from rerun.chunk import Chunk
+
+        self._add(Chunk.from_columns(entity, indexes, columns))
+
+    def _add(self, chunk: Any) -> None:
+        self.pending.append(chunk)
+        if len(self.pending) >= self.BATCH:
+            self.flush()
+
+    def flush(self) -> None:
+        """Send what is pending."""
+        import rerun as rr
+
+        if self.pending:
+            rr.send_chunks(self.pending, recording=self.rec)
+            self.pending = []
 
 
 _TENSOR_F64 = 11  # type code of the F64 variant of the TensorData buffer union (rerun.datatypes.TensorBuffer)
@@ -1018,37 +1057,37 @@ class _BarValues:
         return pa.StructArray.from_arrays([shape, names, buffer], fields=list(self.type))
 
 
-def _log_along(rec: Any, entity: str, chainage_mm: np.ndarray, sleepers: np.ndarray, values: np.ndarray,
+def _log_along(out: _ChunkWriter, entity: str, chainage_mm: np.ndarray, sleepers: np.ndarray, values: np.ndarray,
                name: str) -> None:
     """A series on the ``chainage`` [mm] and ``sleeper`` timelines, with its legend name (static)."""
     import rerun as rr
 
-    rec.log(entity, _series_name(name), static=True)
-    rec.send_columns(
+    out.static(entity, _series_name(name))
+    out.temporal(
         entity,
-        indexes=[rr.TimeColumn("chainage", sequence=chainage_mm), rr.TimeColumn("sleeper", sequence=sleepers)],
-        columns=[_scalars_column(values)],
+        [rr.TimeColumn("chainage", sequence=chainage_mm), rr.TimeColumn("sleeper", sequence=sleepers)],
+        [_scalars_column(values)],
     )
 
 
-def _log_over_time(rec: Any, entity: str, time_s: np.ndarray, values: np.ndarray, name: str) -> None:
+def _log_over_time(out: _ChunkWriter, entity: str, time_s: np.ndarray, values: np.ndarray, name: str) -> None:
     """A series on the ``time`` timeline [s], with its legend name (static)."""
     import rerun as rr
 
-    rec.log(entity, _series_name(name), static=True)
-    rec.send_columns(entity, indexes=[rr.TimeColumn("time", duration=time_s)], columns=[_scalars_column(values)])
+    out.static(entity, _series_name(name))
+    out.temporal(entity, [rr.TimeColumn("time", duration=time_s)], [_scalars_column(values)])
 
 
-def _log_tracks(rec: Any, tracks: Sequence[TrackRecord], names: _Names) -> None:
+def _log_tracks(out: _ChunkWriter, tracks: Sequence[TrackRecord], names: _Names) -> None:
     for t in tracks:
         root = f"tracks/{names.track_path(t.line_id, t.track)}"
         mm = _mm(t.chainage_m)
-        _log_along(rec, f"{root}/stiffness", mm, t.sleeper, t.stiffness_MN_per_m, "stiffness [MN/m]")
-        _log_along(rec, f"{root}/baseline", mm, t.sleeper, t.baseline_MN_per_m, "baseline [MN/m]")
-        _log_along(rec, f"{root}/r", mm, t.sleeper, t.r, "r [-]")
+        _log_along(out, f"{root}/stiffness", mm, t.sleeper, t.stiffness_MN_per_m, "stiffness [MN/m]")
+        _log_along(out, f"{root}/baseline", mm, t.sleeper, t.baseline_MN_per_m, "baseline [MN/m]")
+        _log_along(out, f"{root}/r", mm, t.sleeper, t.r, "r [-]")
 
 
-def _log_hotspots(rec: Any, evaluations: Sequence[EvaluationRecord], names: _Names) -> None:
+def _log_hotspots(out: _ChunkWriter, evaluations: Sequence[EvaluationRecord], names: _Names) -> None:
     """Every ``hotspots/<id>/...`` entity of ``evaluations``."""
     import rerun as rr
 
@@ -1059,19 +1098,19 @@ def _log_hotspots(rec: Any, evaluations: Sequence[EvaluationRecord], names: _Nam
     for hid, evals in by_hotspot.items():
         root = f"hotspots/{hid}"
         labels = [names.label[id(e)] for e in evals]
-        rec.log(f"{root}/info", rr.TextDocument(_hotspot_markdown(evals[0], labels), media_type="text/markdown"),
-                static=True)  # fmt: skip
+        out.rec.log(f"{root}/info", rr.TextDocument(_hotspot_markdown(evals[0], labels), media_type="text/markdown"),
+                    static=True)  # fmt: skip
         for e, label in zip(evals, labels, strict=True):
             mm = _mm(e.chainage_m)
-            _log_along(rec, f"{root}/energy/{label}", mm, e.sleepers, e.energy_J, f"E_i {label} [J]")
+            _log_along(out, f"{root}/energy/{label}", mm, e.sleepers, e.energy_J, f"E_i {label} [J]")
             # DD_i lies between supports i and i+1: logged at their mid chainage and at sleeper i
             mid = _mm(0.5 * (e.chainage_m[:-1] + e.chainage_m[1:]))
-            _log_along(rec, f"{root}/dd/{label}", mid, e.sleepers[:-1], e.dd_J, f"DD_i {label} [J]")
-            _log_over_time(rec, f"{root}/contact_force/{label}", e.contact_time_s, e.contact_force_N,
+            _log_along(out, f"{root}/dd/{label}", mid, e.sleepers[:-1], e.dd_J, f"DD_i {label} [J]")
+            _log_over_time(out, f"{root}/contact_force/{label}", e.contact_time_s, e.contact_force_N,
                            f"F_c {label} [N]")  # fmt: skip
-            _log_over_time(rec, f"{root}/displacement/rail/{label}", e.history_time_s, e.rail_displacement_m,
+            _log_over_time(out, f"{root}/displacement/rail/{label}", e.history_time_s, e.rail_displacement_m,
                            f"rail {label} [m]")  # fmt: skip
-            _log_over_time(rec, f"{root}/displacement/sleeper/{label}", e.history_time_s, e.sleeper_displacement_m,
+            _log_over_time(out, f"{root}/displacement/sleeper/{label}", e.history_time_s, e.sleeper_displacement_m,
                            f"sleeper {label} [m]")  # fmt: skip
         by_group: dict[str, list[EvaluationRecord]] = {}
         for e in evals:
@@ -1080,19 +1119,13 @@ def _log_hotspots(rec: Any, evaluations: Sequence[EvaluationRecord], names: _Nam
             speeds = np.array([round(e.speed_kmh) for e in same], dtype=np.int64)
             # one rr.BarChart(E_i) per speed, as one chunk
             bar_values = _ArrowBatch(bars.rows([e.energy_J for e in same]))
-            rec.send_columns(
-                f"{root}/energy_by_speed/{group}",
-                indexes=[rr.TimeColumn("speed_kmh", sequence=speeds)],
-                columns=[rr.ComponentColumn(rr.BarChart.descriptor_values(), bar_values)],
-            )
+            out.temporal(f"{root}/energy_by_speed/{group}", [rr.TimeColumn("speed_kmh", sequence=speeds)],
+                         [rr.ComponentColumn(rr.BarChart.descriptor_values(), bar_values)])
             for metric, attr in (("rms", "rms_J"), ("mdd", "mdd_J"), ("rms_dd", "rms_dd_J")):
                 entity = f"{root}/indicators/{metric}/{group}"
-                rec.log(entity, _series_name(f"{metric} {group} [J]"), static=True)
-                rec.send_columns(
-                    entity,
-                    indexes=[rr.TimeColumn("speed_kmh", sequence=speeds)],
-                    columns=[_scalars_column(np.array([getattr(e, attr) for e in same]))],
-                )
+                out.static(entity, _series_name(f"{metric} {group} [J]"))
+                out.temporal(entity, [rr.TimeColumn("speed_kmh", sequence=speeds)],
+                             [_scalars_column(np.array([getattr(e, attr) for e in same]))])
 
 
 def write_rrd(
@@ -1120,8 +1153,10 @@ def write_rrd(
         rec.send_recording_name(f"trackdeg run {summary.run_id}")
         rec.send_recording_start_time_nanos(summary.t0_ns)
         rec.log("run/summary", rr.TextDocument(_summary_markdown(summary), media_type="text/markdown"), static=True)
-        _log_tracks(rec, tracks, names)
-        _log_hotspots(rec, evaluations, names)
+        out = _ChunkWriter(rec)
+        _log_tracks(out, tracks, names)
+        _log_hotspots(out, evaluations, names)
+        out.flush()
         rec.flush()
         rec.disconnect()
         tmp.replace(path)
