@@ -126,6 +126,23 @@ def test_profiles_collected_in_the_mapping_pass_equal_a_pass_of_their_own(networ
     assert all(len(p.sleeper) == len(p.r) > 0 for p in alone.values())
 
 
+def test_one_pass_mapping_gives_the_sections_of_a_second_pass(network: dict[str, Path]) -> None:
+    """With a mapper, load_and_map builds the sections from the analyses its one pass kept; a
+    second full pass over the files (as before) with the same calibrations gives the same ones."""
+    from trackdeg.mapping import map_network
+
+    one = pipeline.load_and_map(network["profile"], network["operations"], mapper=map)
+    two = map_network(network["profile"], network["operations"])  # the calibrations are cached now
+    assert len(one.sections) == len(two.sections) > 0
+    _, traffic = pipeline.evaluation_jobs(one)[0]
+    for a, b in zip(one.sections, two.sections, strict=True):
+        assert (a.key, a.direction, a.n1, a.n3) == (b.key, b.direction, b.n1, b.n3)
+        assert pipeline.evaluation_cache_key(a, traffic) == pipeline.evaluation_cache_key(b, traffic)
+    assert {(s.n1, s.n3) for s in one.sections} != {(2, 3)}  # not the first pass's placeholder lengths
+    assert one.network.summaries == two.summaries
+    assert one.network.warnings == two.warnings
+
+
 def test_dask_batch_size_balances_and_bounds() -> None:
     assert pipeline.dask_batch_size(10, 2) == pipeline.DASK_BATCH_SIZE  # small runs: the floor
     assert pipeline.dask_batch_size(965, 2) == 31  # 32 tasks, 16 per worker

@@ -55,6 +55,41 @@ class NetworkMap:
     n_rows: int = 0
 
 
+class SectionBuilder:
+    """The sections of every hotspot and direction of travel of analysed tracks, as
+    :func:`map_network` builds them (one builder per network: N1/N3 are calibrated once per
+    ratio profile rounded to 1e-3, they do not move below that).
+
+    Parameters
+    ----------
+    mode, n1, n3, lengths
+        As in :func:`map_network`.
+    """
+
+    def __init__(self, *, mode: str = "idealised", n1: int | None = None, n3: int | None = None,
+                 lengths: LengthsFunction | None = None) -> None:
+        self.mode, self.n1, self.n3, self.lengths = mode, n1, n3, lengths
+        self._cache: dict[Any, tuple[int, int]] = {}
+
+    def _cached_lengths(self, *args: Any) -> tuple[int, int]:
+        key = (tuple(round(r, 3) for r in args[0]), *args[1:])
+        if key not in self._cache:
+            from trackdeg.sections import default_lengths
+
+            self._cache[key] = (self.lengths or default_lengths)(*args)
+        return self._cache[key]
+
+    def sections(self, analysis: TrackAnalysis, ops: TrackOperations | None) -> list[Section]:
+        """The sections of one track's hotspots (``ops``: its operations, if any)."""
+        out: list[Section] = []
+        for hotspot in analysis.hotspots:
+            for direction in track_directions(ops):
+                out.extend(build_sections(
+                    analysis, hotspot, mode=self.mode, direction=direction, n1=self.n1, n3=self.n3,
+                    lengths=None if self.n1 is not None else self._cached_lengths, operations=ops))
+        return out
+
+
 def map_network(
     profile_path: str | Path,
     operations_path: str | Path,
@@ -87,17 +122,7 @@ def map_network(
     summaries: list[TrackSummary] = []
     sections: list[Section] = []
     cross = operations if ops_log.ok else None
-    cache: dict[Any, tuple[int, int]] = {}
-
-    def cached_lengths(*args: Any) -> tuple[int, int]:
-        # N1/N3 are integers that do not move for r differing by < 1e-3: calibrate once
-        key = (tuple(round(r, 3) for r in args[0]), *args[1:])
-        if key not in cache:
-            from trackdeg.sections import default_lengths
-
-            cache[key] = (lengths or default_lengths)(*args)
-        return cache[key]
-
+    builder = SectionBuilder(mode=mode, n1=n1, n3=n3, lengths=lengths)
     for track in iter_profile(profile_path, cross, log=prof_log, chunk_rows=chunk_rows, meta=meta):
         analysis = analyse_track(track, half_window=half_window, threshold=threshold,
                                  merge_gap=merge_gap)
@@ -107,11 +132,7 @@ def map_network(
         ops = operations.get(track.key)
         if on_track is not None:
             on_track(track, analysis, ops)
-        for hotspot in analysis.hotspots:
-            for direction in track_directions(ops):
-                sections.extend(build_sections(
-                    analysis, hotspot, mode=mode, direction=direction, n1=n1, n3=n3,
-                    lengths=None if n1 is not None else cached_lengths, operations=ops))
+        sections.extend(builder.sections(analysis, ops))
     if not (ops_log.ok and prof_log.ok):
         raise InputError.from_logs(ops_log, prof_log)
     return NetworkMap(summaries, sections, operations, [*ops_log.warnings, *prof_log.warnings],

@@ -54,7 +54,7 @@ import numpy as np
 
 from trackdeg.errors import ConvergenceWarning
 from trackdeg.ingest import TrackOperations, TrackProfile, TrafficClass
-from trackdeg.mapping import NetworkMap, map_network
+from trackdeg.mapping import NetworkMap, SectionBuilder, map_network
 from trackdeg.model import (
     SOLVER_VERSION,
     SolverSettings,
@@ -214,26 +214,17 @@ def load_and_map(profile_path: str | Path, operations_path: str | Path, *, mode:
                  half_window: int = DEFAULT_HALF_WINDOW, threshold: float = DEFAULT_THRESHOLD,
                  merge_gap: int = DEFAULT_MERGE_GAP, n1: int | None = None,
                  n3: int | None = None, mapper: Callable[..., Iterable[Any]] | None = None) -> MappedNetwork:
-    """Step 1: validate, ingest and map both files to sections.
+    """Step 1: validate, ingest and map both files to sections, in one pass over the files.
 
-    With N1/N3 left to the calibration, a first cheap pass only collects every hotspot's
-    calibration key; the keys are calibrated with ``mapper(func, keys)`` (a process pool's or a
-    Dask client's map: they are independent) before the real pass, which then finds them all
-    cached. Raises :class:`~trackdeg.ingest_errors.InputError` (every problem with file, row and
-    column) before anything is computed or written.
+    With N1/N3 left to the calibration and a ``mapper``, the pass builds throw-away sections
+    only to collect every hotspot's calibration key, and keeps each track's analysis; the keys
+    are calibrated with ``mapper(func, keys)`` (a process pool's or a Dask client's map: they are
+    independent), then the sections are built from the kept analyses with the calibrated
+    lengths (:class:`~trackdeg.mapping.SectionBuilder`, as :func:`map_network` builds them).
+    Raises :class:`~trackdeg.ingest_errors.InputError` (every problem with file, row and column)
+    before anything is computed or written.
     """
     t0 = time.perf_counter()
-    if mapper is not None and (n1 is None or n3 is None):
-        keys: list[tuple] = []
-
-        def record(ratios: list[float], speed: float, wheel: Any, rail: Any, nominal: Any,
-                   sleeper_spacing: float) -> tuple[int, int]:
-            keys.append(network_lengths_key(rail, nominal, ratios, wheel, speed, sleeper_spacing=sleeper_spacing))
-            return 2, 3  # placeholder lengths: this pass's sections are thrown away
-
-        map_network(profile_path, operations_path, mode=mode, half_window=half_window, threshold=threshold,
-                    merge_gap=merge_gap, lengths=record)
-        prime_network_lengths(keys, mapper)
     profiles: dict[tuple[str, str], TrackProfileData] = {}
     profile_s = [0.0]
 
@@ -242,8 +233,28 @@ def load_and_map(profile_path: str | Path, operations_path: str | Path, *, mode:
         profiles[prof.key] = track_profile_data(prof, analysis, ops)
         profile_s[0] += time.perf_counter() - t
 
-    network = map_network(profile_path, operations_path, mode=mode, half_window=half_window,
-                          threshold=threshold, merge_gap=merge_gap, n1=n1, n3=n3, on_track=keep_profile)
+    if mapper is not None and (n1 is None or n3 is None):
+        keys: list[tuple] = []
+        kept: list[tuple[TrackAnalysis, TrackOperations | None]] = []
+
+        def record(ratios: list[float], speed: float, wheel: Any, rail: Any, nominal: Any,
+                   sleeper_spacing: float) -> tuple[int, int]:
+            keys.append(network_lengths_key(rail, nominal, ratios, wheel, speed, sleeper_spacing=sleeper_spacing))
+            return 2, 3  # placeholder lengths: these sections are thrown away
+
+        def keep(prof: TrackProfile, analysis: TrackAnalysis, ops: TrackOperations | None) -> None:
+            kept.append((analysis, ops))
+            keep_profile(prof, analysis, ops)
+
+        scanned = map_network(profile_path, operations_path, mode=mode, half_window=half_window,
+                              threshold=threshold, merge_gap=merge_gap, lengths=record, on_track=keep)
+        prime_network_lengths(keys, mapper)
+        builder = SectionBuilder(mode=mode, n1=n1, n3=n3)
+        network = replace(scanned, sections=[s for analysis, ops in kept for s in builder.sections(analysis, ops)])
+        del kept
+    else:
+        network = map_network(profile_path, operations_path, mode=mode, half_window=half_window,
+                              threshold=threshold, merge_gap=merge_gap, n1=n1, n3=n3, on_track=keep_profile)
     t2 = time.perf_counter()
     t1 = t2 - profile_s[0]
     parameters = {"mode": mode, "half_window": half_window, "threshold": threshold,
