@@ -38,6 +38,7 @@ import atexit
 import functools
 import hashlib
 import math
+import pickle
 import shutil
 import tempfile
 import threading
@@ -781,7 +782,11 @@ def build_recordings(mapped: MappedNetwork, outcomes: Sequence[EvaluationOutcome
         rec.write_rrd(rrd, summary, tracks, evaluations)
         return RecordingPaths(mcap, rrd)
     with dask_client(dask_address) as client:
-        (records,) = client.scatter([(summary, tracks, evaluations)], hash=False)  # one piece: one worker
+        # one pickled blob, scattered as one piece: Dask's own serialisation frames each of the
+        # records' thousands of small arrays (0.40-0.56 s for the 100 km network, 0.05-0.19 s so)
+        blob = pickle.dumps((summary, tracks, evaluations), protocol=pickle.HIGHEST_PROTOCOL)
+        (records,) = client.scatter([blob], hash=False)
+        del blob
         future = client.submit(_mcap_bytes, records, pure=False)
         try:
             rec.write_rrd(rrd, summary, tracks, evaluations)
@@ -798,10 +803,11 @@ def build_recordings(mapped: MappedNetwork, outcomes: Sequence[EvaluationOutcome
     return RecordingPaths(mcap, rrd)
 
 
-def _mcap_bytes(records: tuple[Any, Any, Any]) -> bytes:
+def _mcap_bytes(records: bytes) -> bytes:
+    """The MCAP bytes of the pickled ``(summary, tracks, evaluations)`` (on a Dask worker)."""
     from trackdeg.recordings import mcap_bytes
 
-    return mcap_bytes(*records)
+    return mcap_bytes(*pickle.loads(records))
 
 
 def staging_dir_for(out_dir: str | Path) -> Path:
