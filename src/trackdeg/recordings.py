@@ -61,7 +61,8 @@ import os
 import re
 import unicodedata
 import uuid
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -654,9 +655,18 @@ def log_time_ns(t0_ns: int, chainage_m: float) -> int:
     return t
 
 
-def _atomic_target(path: Path) -> Path:
+@contextmanager
+def _atomic_file(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """A temporary path beside ``path`` to write into; renamed to ``path`` when the block ends
+    normally, removed when it raises (so ``path`` never holds a partial file)."""
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    return path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.partial")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.partial")
+    try:
+        yield tmp
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 # --------------------------------------------------------------------------------------
@@ -673,15 +683,9 @@ def write_mcap(
     The file is written next to ``path`` under a temporary name and renamed when complete, so
     ``path`` never holds a partial file.
     """
-    path = Path(path)
-    tmp = _atomic_target(path)
-    try:
-        with tmp.open("wb") as stream:
-            _write_mcap_stream(stream, summary, tracks, evaluations)
-        tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+    with _atomic_file(path) as tmp, tmp.open("wb") as stream:
+        _write_mcap_stream(stream, summary, tracks, evaluations)
+    return Path(path)
 
 
 def mcap_bytes(summary: RunSummary, tracks: Sequence[TrackRecord], evaluations: Sequence[EvaluationRecord]) -> bytes:
@@ -694,14 +698,9 @@ def mcap_bytes(summary: RunSummary, tracks: Sequence[TrackRecord], evaluations: 
 
 def write_file_atomically(path: str | os.PathLike[str], data: bytes) -> Path:
     """Write ``data`` to ``path`` under a temporary name beside it, then rename it into place."""
-    path = Path(path)
-    tmp = _atomic_target(path)
-    try:
+    with _atomic_file(path) as tmp:
         tmp.write_bytes(data)
-        tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+    return Path(path)
 
 
 def _write_mcap_stream(
@@ -941,8 +940,8 @@ def _hotspot_markdown(e: EvaluationRecord, labels: list[str]) -> str:
 
 class _ArrowBatch:
     """A ready ``pyarrow`` array as a Rerun ``ComponentBatchLike`` (the SDK's protocol: an object
-    with ``as_arrow_array()``). Logged through ``rr.ComponentColumn`` / ``rr.DescribedComponentBatch``
-    it goes to the native layer as is, without the archetype constructors' per-call conversion
+    with ``as_arrow_array()``). Wrapped in an ``rr.ComponentColumn`` it goes to the native layer
+    as is, without the archetype constructors' per-call conversion
     and validation (~70 us per Scalars column, ~450 us per BarChart tensor, measured on the
     100 km network's 965 evaluations). The arrays are built here with the exact Arrow types
     the archetypes produce, for the float64 values the records hold;
@@ -1142,11 +1141,9 @@ def write_rrd(
     """
     import rerun as rr
 
-    path = Path(path)
     names = _Names.of(tracks, evaluations)
-    tmp = _atomic_target(path)
     rec = rr.RecordingStream(RERUN_APP_ID, recording_id=uuid.uuid5(uuid.NAMESPACE_URL, f"trackdeg:{summary.run_key}"))
-    try:
+    with _atomic_file(path) as tmp:
         rec.save(tmp, default_blueprint=_blueprint(summary, tracks, evaluations, names))
         rec.set_log_time_enabled(False)  # no wall-clock timeline: the file depends on its inputs only
         rec.set_log_tick_enabled(False)
@@ -1159,10 +1156,7 @@ def write_rrd(
         out.flush()
         rec.flush()
         rec.disconnect()
-        tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+    return Path(path)
 
 
 @dataclass(frozen=True)
