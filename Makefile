@@ -30,7 +30,7 @@ lint: install
 	$(BIN)/ruff check .
 
 demo: install
-	$(BIN)/python -m trackdeg.demo
+	$(BIN)/python -m trackdeg.cli.demo
 
 bench: install
 	$(BIN)/python benchmarks/bench_solver.py

@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/bench_ingest.py               # 1,000 km (~1.7 M rows)
     .venv/bin/python benchmarks/bench_ingest.py --km 6000     # ~10 M rows
 
-1. writes a synthetic network of ``--km`` track-km (``trackdeg.synthetic.write_network``);
+1. writes a synthetic network of ``--km`` track-km (``trackdeg.testing.synthetic.write_network``);
 2. in a fresh process each (so ``ru_maxrss`` is the phase's own peak): reads and validates the
    profile track by track (``iter_profile``), then the full mapping (ingest + baseline +
    detection + idealised sections, ``map_network`` with N1 = 7, N3 = 25); prints rows/s and
@@ -28,9 +28,9 @@ from pathlib import Path
 def _child(phase: str, profile: str, operations: str) -> None:
     """Run one phase and print a JSON line with its figures (in a fresh process)."""
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
-    from trackdeg.ingest import iter_profile
-    from trackdeg.ingest_errors import ProblemLog
-    from trackdeg.mapping import map_network
+    from trackdeg.io.problems import ProblemLog
+    from trackdeg.io.readers import iter_profile
+    from trackdeg.pipeline.mapping import map_network
 
     rss_import = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     t0 = time.perf_counter()
@@ -57,9 +57,9 @@ def _run_phase(phase: str, paths: dict[str, Path]) -> dict[str, float]:
 
 
 def _detection(seeds: int, km: float) -> None:
-    from trackdeg.ingest import iter_profile
-    from trackdeg.sections import analyse_track
-    from trackdeg.synthetic import write_network
+    from trackdeg.io.readers import iter_profile
+    from trackdeg.network.sections import analyse_track
+    from trackdeg.testing.synthetic import write_network
 
     counts = {"severe": [0, 0, 0], "moderate": [0, 0, 0]}  # injected, found, exact
     fp = detections = sleepers = 0
@@ -106,7 +106,7 @@ def main() -> None:
     if args.child:
         _child(*args.child)
         return
-    from trackdeg.synthetic import write_network
+    from trackdeg.testing.synthetic import write_network
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()

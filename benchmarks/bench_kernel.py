@@ -20,9 +20,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from trackdeg.model import _StructuredKernel, harmonic_count  # noqa: E402
-from trackdeg.params import NOMINAL_SUPPORT, RAIL_PROFILES, Track  # noqa: E402
-from trackdeg.runtime import tune_allocator  # noqa: E402
+from trackdeg.core.model import _StructuredKernel, harmonic_count  # noqa: E402
+from trackdeg.core.params import NOMINAL_SUPPORT, RAIL_PROFILES, Track  # noqa: E402
+from trackdeg.pipeline.runtime import tune_allocator  # noqa: E402
 
 
 def best_ms(fn, repeat: int) -> float:  # noqa: ANN001

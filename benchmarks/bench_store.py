@@ -1,13 +1,13 @@
 """Write throughput of the hotspot store: evaluations per second into SQLite and PostgreSQL.
 
-Each run written is a synthetic network (:func:`trackdeg.store.synthetic.synthetic_run`):
+Each run written is a synthetic network (:func:`trackdeg.testing.store_runs.synthetic_run`):
 ``--lines`` x 2 tracks x ``--hotspots`` hotspots x 3 traffic classes, each evaluation with its
 per-support profile of N1 + N2 + N3 (about 25) supports, each track with a 1500-sleeper
 stiffness profile (``--sleepers``). Timed: :func:`trackdeg.store.write_run` only (one transaction per run,
 schema check included); input generation is not timed. The first write (which creates the
 schema) is reported apart.
 
-PostgreSQL: the server of ``TRACKDEG_TEST_PG_URL`` (via :class:`trackdeg.settings.Settings`);
+PostgreSQL: the server of ``TRACKDEG_TEST_PG_URL`` (via :class:`trackdeg.io.settings.Settings`);
 a temporary database is created there and dropped afterwards. Without it, SQLite only.
 
     .venv/bin/python benchmarks/bench_store.py [--runs 5] [--lines 4] [--hotspots 25] [--sleepers 1500]
@@ -28,9 +28,9 @@ from pathlib import Path
 
 import sqlalchemy as sa
 
-from trackdeg.settings import get_settings, mask_url
+from trackdeg.io.settings import get_settings, mask_url
 from trackdeg.store import upgrade, write_run
-from trackdeg.store.synthetic import SyntheticRun, synthetic_run
+from trackdeg.testing.store_runs import SyntheticRun, synthetic_run
 
 
 @contextmanager

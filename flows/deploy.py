@@ -16,7 +16,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from trackdeg.flows import rank_network
+from trackdeg.orchestration.flow import rank_network
 
 #: Name of the deployment (``rank-network/nightly-network-ranking``).
 DEPLOYMENT_NAME = "nightly-network-ranking"

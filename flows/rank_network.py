@@ -1,5 +1,5 @@
 """Entrypoint ``flows/rank_network.py:rank_network`` of the deployments (``prefect.yaml``,
-:mod:`flows.deploy`): the ``rank-network`` flow of :mod:`trackdeg.flows`, re-exported.
+:mod:`flows.deploy`): the ``rank-network`` flow of :mod:`trackdeg.orchestration.flow`, re-exported.
 
 Run it directly: ``python flows/rank_network.py PROFILE OPERATIONS [DB_URL] [OUT_DIR]``
 (or better ``trackdeg run``, which adds a progress bar).
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import sys
 
-from trackdeg.flows import evaluate_task, ingest_task, rank_network, recordings_task, store_task
+from trackdeg.orchestration.flow import evaluate_task, ingest_task, rank_network, recordings_task, store_task
 
 __all__ = ["evaluate_task", "ingest_task", "rank_network", "recordings_task", "store_task"]
 

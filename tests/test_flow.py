@@ -14,10 +14,10 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from trackdeg import pipeline
-from trackdeg.cli import app
+from trackdeg.cli.app import app
+from trackdeg.pipeline import steps as pipeline
 from trackdeg.store import hotspots, runs
-from trackdeg.synthetic import write_network
+from trackdeg.testing.synthetic import write_network
 
 # Prefect's default 20 s for the temporary server's first start (15-17 s idle) times out on a
 # busy machine; read when prefect is first imported, which happens after collection.
@@ -47,7 +47,7 @@ def _stop_temporary_server() -> Iterator[None]:
 
     from prefect.server.api.server import SubprocessASGIServer
 
-    from trackdeg.cli_run import EPHEMERAL_DRAIN_S
+    from trackdeg.cli.run import EPHEMERAL_DRAIN_S
 
     time.sleep(EPHEMERAL_DRAIN_S)  # let it record the last task-run events
     for server in list(SubprocessASGIServer._instances.values()):
@@ -73,7 +73,7 @@ def flow_ranking(url: str, run_id: int) -> list[tuple[str, int, float]]:
 
 
 def check_flow_run(network: dict[str, Path], reference: pipeline.NetworkResult, url: str, out: Path) -> None:
-    from trackdeg.flows import rank_network
+    from trackdeg.orchestration.flow import rank_network
 
     result = rank_network(str(network["profile"]), str(network["operations"]), db_url=url, out_dir=str(out))
     assert result.run_key == reference.run_key
@@ -107,7 +107,7 @@ def test_flow_into_postgresql(network: dict[str, Path], reference: pipeline.Netw
 
 def test_flow_in_batches_gives_the_same_ranking(network: dict[str, Path], reference: pipeline.NetworkResult,
                                                tmp_path: Path) -> None:
-    from trackdeg.flows import rank_network
+    from trackdeg.orchestration.flow import rank_network
 
     result = rank_network(str(network["profile"]), str(network["operations"]), db_url=f"sqlite:///{tmp_path / 'b.db'}",
                           out_dir=str(tmp_path / "out"), recordings=False, batch_size=4)
@@ -121,7 +121,7 @@ def test_flow_publishes_the_ranking_artifact(network: dict[str, Path], tmp_path:
     from prefect.client.orchestration import get_client
     from prefect.client.schemas.filters import ArtifactFilter, ArtifactFilterKey, FlowRunFilter, FlowRunFilterId
 
-    from trackdeg.flows import ARTIFACT_KEY, rank_network
+    from trackdeg.orchestration.flow import ARTIFACT_KEY, rank_network
 
     state = rank_network(str(network["profile"]), str(network["operations"]),
                          db_url=f"sqlite:///{tmp_path / 'a.db'}", out_dir=str(tmp_path / "out"), recordings=False,
@@ -172,7 +172,7 @@ def test_cli_run_bad_input_exits_2_and_touches_nothing(network: dict[str, Path],
 
 
 def test_store_task_retries_with_back_off_and_evaluate_is_cached() -> None:
-    from trackdeg.flows import evaluate_task, evaluation_task_cache_key, store_task
+    from trackdeg.orchestration.flow import evaluate_task, evaluation_task_cache_key, store_task
 
     assert store_task.retries == 3
     assert store_task.retry_delay_seconds == [1, 2, 4]
@@ -191,7 +191,7 @@ def test_nightly_deployment_schedule_and_parameters() -> None:
                               "db_url": "postgresql+psycopg://u@h/db", "out_dir": "/recordings",
                               "dask_address": None, "label": "nightly"}
     # every parameter is one the flow accepts
-    from trackdeg.flows import rank_network
+    from trackdeg.orchestration.flow import rank_network
 
     assert set(dep.parameters) <= set(rank_network.parameters.properties)
     with pytest.raises(TypeError, match="unknown flow parameter"):
@@ -223,7 +223,7 @@ def test_compose_file_services_images_ports_environment() -> None:
     assert "recordings:/recordings" in worker["volumes"]
     assert services["dask-worker"]["image"] == worker["image"] == services["dask-scheduler"]["image"]
     assert services["dask-worker"]["environment"]["PREFECT_API_URL"] == env["PREFECT_API_URL"]
-    from trackdeg.runtime import malloc_environment
+    from trackdeg.pipeline.runtime import malloc_environment
 
     assert malloc_environment().items() <= services["dask-worker"]["environment"].items()
     assert {"pgdata", "recordings"} <= set(compose["volumes"])

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from trackdeg import pipeline
+from trackdeg.pipeline import steps as pipeline
 from trackdeg.store import hotspots, runs
-from trackdeg.synthetic import write_network
+from trackdeg.testing.synthetic import write_network
 
 # 2 km, seed 1: 8 sections, 21 evaluations
 CRASH_KM, CRASH_SEED = 2.0, 1
@@ -29,7 +29,7 @@ KILL_AFTER = 6
 # call it) and, for the first run, to be slow.
 SCRIPT = """
 import sys, time
-from trackdeg import pipeline
+from trackdeg.pipeline import steps as pipeline
 profile, operations, db, out, counter, slow = sys.argv[1:7]
 inner = pipeline.evaluate_section
 
@@ -41,7 +41,7 @@ def counted(section, traffic, *args, **kwargs):
     return result
 
 pipeline.evaluate_section = counted
-from trackdeg.flows import rank_network
+from trackdeg.orchestration.flow import rank_network
 result = rank_network(profile, operations, db_url=db, out_dir=out)
 print("RUN", result.run_id, result.created)
 time.sleep(2)  # let the temporary server record the last events

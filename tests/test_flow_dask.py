@@ -21,9 +21,9 @@ from pathlib import Path
 
 import pytest
 
-from trackdeg import pipeline
+from trackdeg.pipeline import steps as pipeline
 from trackdeg.store import hotspots
-from trackdeg.synthetic import write_network
+from trackdeg.testing.synthetic import write_network
 
 SMALL_KM, SMALL_SEED = 1.0, 1  # 4 sections, 10 evaluations
 SERVER_START_TIMEOUT_S = 90
@@ -77,7 +77,7 @@ def test_dask_task_runner_gives_the_default_ranking(prefect_api: str, tmp_path: 
     from distributed import LocalCluster
     from prefect.settings import PREFECT_API_URL, PREFECT_LOCAL_STORAGE_PATH, temporary_settings
 
-    from trackdeg.flows import rank_network
+    from trackdeg.orchestration.flow import rank_network
 
     files = write_network(tmp_path / "net", SMALL_KM, SMALL_SEED)
     cache = tmp_path / "cache"

@@ -11,7 +11,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from trackdeg.ingest import (
+from trackdeg.io.problems import MAX_SHOWN, InputError, ProblemLog
+from trackdeg.io.readers import (
     BALLAST_DAMPING_RATIO,
     PROFILE_VARIABLE_MAP,
     column_specs,
@@ -22,7 +23,6 @@ from trackdeg.ingest import (
     row_validator,
     schemas_dir,
 )
-from trackdeg.ingest_errors import MAX_SHOWN, InputError, ProblemLog
 
 HEADER = "line_id,track,sleeper,chainage_m,support_stiffness_MN_per_m\n"
 OPS_HEADER = "line_id,track,traffic,speed_kmh,unsprung_mass_kg,wheel_load_kN,axles_per_day\n"

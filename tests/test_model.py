@@ -12,8 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import integrate
 
-from trackdeg.errors import ConvergenceWarning, ParameterError
-from trackdeg.model import (
+from trackdeg.core.model import (
     SolverSettings,
     calibrate_section_lengths,
     indicators,
@@ -22,7 +21,8 @@ from trackdeg.model import (
     solve_hotspot,
     support_dynamic_stiffness,
 )
-from trackdeg.params import NOMINAL_SUPPORT, RAIL_PROFILES, Rail, Support, Track, Wheel, hotspot_track
+from trackdeg.core.params import NOMINAL_SUPPORT, RAIL_PROFILES, Rail, Support, Track, Wheel, hotspot_track
+from trackdeg.errors import ConvergenceWarning, ParameterError
 
 RAIL = RAIL_PROFILES["54E1"]
 WHEEL = Wheel()
@@ -227,7 +227,7 @@ CASES = {
 
 def test_structured_cases_cover_every_kernel_path() -> None:
     """Each CASES entry takes the structured path its comment says (guards the list above)."""
-    from trackdeg.model import _StructuredKernel, harmonic_count
+    from trackdeg.core.model import _StructuredKernel, harmonic_count
 
     def paths(track: Track) -> tuple[bool, bool, bool, int]:
         k = _StructuredKernel(track, harmonic_count(track.n_supports, 1), 100 * KMH)

@@ -1,4 +1,4 @@
-"""The pipeline without an orchestrator (:mod:`trackdeg.pipeline`): ranking, store and
+"""The pipeline without an orchestrator (:mod:`trackdeg.pipeline.steps`): ranking, store and
 recordings agree, caching keys are content keys, failures leave store and output alone, and a
 Dask cluster gives the same ranking as local processes."""
 
@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from trackdeg import pipeline
-from trackdeg.cli import app
+from trackdeg.cli.app import app
+from trackdeg.pipeline import steps as pipeline
 from trackdeg.store import hotspots, runs
-from trackdeg.synthetic import write_network
+from trackdeg.testing.synthetic import write_network
 
 # km and seed of the small synthetic network: 4 tracks, 4 sections, 10 evaluations (~1 s of solves)
 SMALL_KM, SMALL_SEED = 1.0, 1
@@ -69,7 +69,7 @@ def test_hotspots_json_matches_the_run(local_run: tuple[str, Path, object]) -> N
 
 
 def test_recordings_are_written_and_match_the_store(local_run: tuple[str, Path, object]) -> None:
-    from trackdeg.recordings import read_mcap
+    from trackdeg.io.recordings import read_mcap
 
     url, out_dir, result = local_run
     assert result.recordings is not None
@@ -129,7 +129,7 @@ def test_profiles_collected_in_the_mapping_pass_equal_a_pass_of_their_own(networ
 def test_one_pass_mapping_gives_the_sections_of_a_second_pass(network: dict[str, Path]) -> None:
     """With a mapper, load_and_map builds the sections from the analyses its one pass kept; a
     second full pass over the files (as before) with the same calibrations gives the same ones."""
-    from trackdeg.mapping import map_network
+    from trackdeg.pipeline.mapping import map_network
 
     one = pipeline.load_and_map(network["profile"], network["operations"], mapper=map)
     two = map_network(network["profile"], network["operations"])  # the calibrations are cached now
@@ -173,7 +173,7 @@ def test_mcap_falls_back_to_this_process_when_the_cluster_fails(network: dict[st
                                                                 monkeypatch: pytest.MonkeyPatch) -> None:
     from distributed import Client, LocalCluster
 
-    from trackdeg.recordings import read_mcap
+    from trackdeg.io.recordings import read_mcap
 
     url = f"sqlite:///{tmp_path / 'store.db'}"
     reference = pipeline.evaluate_network(network["profile"], network["operations"], url, tmp_path / "ref")
@@ -208,7 +208,7 @@ def test_cache_key_is_a_content_key(network: dict[str, Path]) -> None:
 
 
 def test_bad_input_leaves_store_and_output_untouched(network: dict[str, Path], tmp_path: Path) -> None:
-    from trackdeg.ingest_errors import InputError
+    from trackdeg.io.problems import InputError
 
     url = f"sqlite:///{tmp_path / 'store.db'}"
     pipeline.evaluate_network(network["profile"], network["operations"], url, tmp_path / "out", recordings=False)
@@ -240,7 +240,7 @@ def test_dask_cluster_gives_the_same_ranking(network: dict[str, Path], local_run
     from dask.utils import key_split
     from distributed import Client, LocalCluster, get_task_stream
 
-    from trackdeg.recordings import read_mcap, read_rrd
+    from trackdeg.io.recordings import read_mcap, read_rrd
 
     url, _, reference = local_run
     dask_url = f"sqlite:///{tmp_path / 'dask.db'}"

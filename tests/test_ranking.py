@@ -1,11 +1,11 @@
-"""Ranking maths (:mod:`trackdeg.ranking`), checked against hand-computed scores."""
+"""Ranking maths (:mod:`trackdeg.network.ranking`), checked against hand-computed scores."""
 
 from __future__ import annotations
 
 import pytest
 
 from trackdeg.errors import ParameterError
-from trackdeg.ranking import TrafficLoad, annual_energy, rank_hotspots
+from trackdeg.network.ranking import TrafficLoad, annual_energy, rank_hotspots
 
 
 def _load(hotspot: str, traffic: str, mdd: float, axles: float, line: str = "A", rms: float = 0.0) -> TrafficLoad:

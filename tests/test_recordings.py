@@ -18,12 +18,12 @@ import pyarrow as pa
 import pytest
 from typer.testing import CliRunner
 
-from trackdeg import recordings as rec
-from trackdeg.cli import app
-from trackdeg.ingest import load_schema
-from trackdeg.model import SolverSettings, solve
-from trackdeg.params import NOMINAL_SUPPORT, RAIL_PROFILES, Wheel, hotspot_track
-from trackdeg.recordings import (
+from trackdeg.cli.app import app
+from trackdeg.core.model import SolverSettings, solve
+from trackdeg.core.params import NOMINAL_SUPPORT, RAIL_PROFILES, Wheel, hotspot_track
+from trackdeg.io import recordings as rec
+from trackdeg.io.readers import load_schema
+from trackdeg.io.recordings import (
     EvaluationRecord,
     RecordingError,
     RunSummary,
@@ -518,7 +518,7 @@ def test_replay_headless_prints_how_to_open(monkeypatch: pytest.MonkeyPatch, run
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     launched: list[list[str]] = []
-    monkeypatch.setattr("trackdeg.cli_replay._launch_viewer", lambda cmd: launched.append(cmd) or 0)
+    monkeypatch.setattr("trackdeg.cli.replay._launch_viewer", lambda cmd: launched.append(cmd) or 0)
     result = runner.invoke(app, ["replay", str(run["rrd"])])
     assert result.exit_code == 0, result.output
     assert f"rerun {run['rrd']}" in result.output
@@ -529,7 +529,7 @@ def test_replay_headless_prints_how_to_open(monkeypatch: pytest.MonkeyPatch, run
 def test_replay_with_display_starts_viewer(monkeypatch: pytest.MonkeyPatch, run: dict) -> None:
     monkeypatch.setenv("DISPLAY", ":0")
     launched: list[list[str]] = []
-    monkeypatch.setattr("trackdeg.cli_replay._launch_viewer", lambda cmd: launched.append(cmd) or 0)
+    monkeypatch.setattr("trackdeg.cli.replay._launch_viewer", lambda cmd: launched.append(cmd) or 0)
     result = runner.invoke(app, ["replay", str(run["rrd"])])
     assert result.exit_code == 0, result.output
     (command,) = launched

@@ -11,12 +11,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
-from trackdeg.cli import app
-from trackdeg.ingest import BALLAST_DAMPING_RATIO, TrackOperations, TrackProfile, TrafficClass
-from trackdeg.ingest_errors import InputError, SectionError
-from trackdeg.mapping import map_network
-from trackdeg.params import Support, hotspot_track, rail_profile
-from trackdeg.sections import (
+from trackdeg.cli.app import app
+from trackdeg.core.params import Support, hotspot_track, rail_profile
+from trackdeg.io.problems import InputError, SectionError
+from trackdeg.io.readers import BALLAST_DAMPING_RATIO, TrackOperations, TrackProfile, TrafficClass
+from trackdeg.network.sections import (
     analyse_track,
     build_sections,
     detect_hotspots,
@@ -24,7 +23,8 @@ from trackdeg.sections import (
     rolling_median_baseline,
     stiffness_ratios,
 )
-from trackdeg.synthetic import write_network
+from trackdeg.pipeline.mapping import map_network
+from trackdeg.testing.synthetic import write_network
 
 
 def make_profile(k_mn: np.ndarray, sleeper: np.ndarray | None = None, **optional: np.ndarray) -> TrackProfile:
@@ -275,7 +275,7 @@ def test_cli_synth(tmp_path: Path) -> None:
 
 
 def test_default_lengths_from_the_solver_calibration() -> None:
-    pytest.importorskip("trackdeg.model")
+    pytest.importorskip("trackdeg.core.model")
     analysis = analyse_track(make_profile(dip(r=(0.3,))))
     slow = TrackOperations("A", "1", (TrafficClass("fr", 80 / 3.6, 1200, 110e3, 1),))
     fast = TrackOperations("A", "1", (TrafficClass("hs", 300 / 3.6, 900, 85e3, 1),))

@@ -1,7 +1,7 @@
 """The hotspot store: the same tests on SQLite (a temporary file) and on PostgreSQL (a fresh
 schema per test in the session database of ``pg_url``).
 
-Inputs come from :mod:`trackdeg.store.synthetic` (plausible shapes and magnitudes, no solver).
+Inputs come from :mod:`trackdeg.testing.store_runs` (plausible shapes and magnitudes, no solver).
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ import pytest
 import sqlalchemy as sa
 from typer.testing import CliRunner
 
-from trackdeg.cli import app
-from trackdeg.ranking import DAYS_PER_YEAR
+from trackdeg.cli.app import app
+from trackdeg.network.ranking import DAYS_PER_YEAR
 from trackdeg.store import (
     HOTSPOT_RANKING_COLUMNS,
     NETWORK_RANKING_COLUMNS,
@@ -40,7 +40,7 @@ from trackdeg.store import (
 )
 from trackdeg.store import write as store_write
 from trackdeg.store.models import Base
-from trackdeg.store.synthetic import SyntheticRun, synthetic_run
+from trackdeg.testing.store_runs import SyntheticRun, synthetic_run
 
 #: The columns of the view that are a contract (names exactly as here).
 CONTRACT_COLUMNS = (
@@ -537,7 +537,7 @@ def test_concurrent_writer_processes(store_url: str) -> None:
     """Two processes (not threads) write different runs at the same moment; both succeed."""
     import multiprocessing
 
-    from trackdeg.store.synthetic import write_synthetic_run_in_step
+    from trackdeg.testing.store_runs import write_synthetic_run_in_step
 
     upgrade(store_url)
     # fork: the children start at once, with trackdeg already imported (Linux; no

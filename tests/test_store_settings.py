@@ -9,8 +9,8 @@ from typing import Any
 import pytest
 from typer.testing import CliRunner
 
-from trackdeg.cli import app
-from trackdeg.settings import DEFAULT_DB_URL, get_settings, mask_url, resolve_db_url
+from trackdeg.cli.app import app
+from trackdeg.io.settings import DEFAULT_DB_URL, get_settings, mask_url, resolve_db_url
 from trackdeg.store import HotspotInput, StoreInputError, compute_run_key
 from trackdeg.store.write import decimate_profile
 

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from trackdeg import studies
-from trackdeg.cli import app
+from trackdeg.cli.app import app
+from trackdeg.studies import runner as studies
 
 JOBS = 2
 

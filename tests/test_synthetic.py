@@ -10,10 +10,10 @@ import pandas as pd
 import pytest
 
 from trackdeg.errors import ParameterError
-from trackdeg.ingest import iter_profile, read_operations, read_profile
-from trackdeg.ingest_errors import ProblemLog
-from trackdeg.sections import analyse_track
-from trackdeg.synthetic import SPREAD_COV, ZONE_CLASSES, synthesize_network, write_network
+from trackdeg.io.problems import ProblemLog
+from trackdeg.io.readers import iter_profile, read_operations, read_profile
+from trackdeg.network.sections import analyse_track
+from trackdeg.testing.synthetic import SPREAD_COV, ZONE_CLASSES, synthesize_network, write_network
 
 SAMPLE = Path(__file__).resolve().parents[1] / "data" / "sample"
 

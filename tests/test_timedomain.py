@@ -1,4 +1,4 @@
-"""Tests of the time-domain finite-element model :mod:`trackdeg.timedomain`.
+"""Tests of the time-domain finite-element model :mod:`trackdeg.core.timedomain`.
 
 They check the method, not only numbers: the element against its defining integrals, the
 interior compliance against static condensation of exact elements, the static limit against an
@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import trackdeg.timedomain as td
+import trackdeg.core.timedomain as td
 from trackdeg import NOMINAL_SUPPORT, RAIL_PROFILES, Rail, Track, Wheel, hotspot_track
 from trackdeg.errors import ParameterError
 

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from trackdeg.model import SolverSettings, solve
-from trackdeg.params import NOMINAL_SUPPORT, RAIL_PROFILES, Wheel, hotspot_track
-from trackdeg.timedomain import simulate_passage
+from trackdeg.core.model import SolverSettings, solve
+from trackdeg.core.params import NOMINAL_SUPPORT, RAIL_PROFILES, Wheel, hotspot_track
+from trackdeg.core.timedomain import simulate_passage
 
 REFERENCE = Path(__file__).resolve().parents[1] / "validation" / "data" / "timedomain_reference.json"
 TRACK = hotspot_track(RAIL_PROFILES["54E1"], NOMINAL_SUPPORT, [0.25], 7, 25)

@@ -36,7 +36,7 @@ from threadpoolctl import threadpool_limits
 
 import trackdeg
 from trackdeg import NOMINAL_SUPPORT, RAIL_PROFILES, Track, Wheel, hotspot_track
-from trackdeg.timedomain import TimeDomainResult, simulate_passage
+from trackdeg.core.timedomain import TimeDomainResult, simulate_passage
 
 OUT = Path(__file__).resolve().parent / "data" / "timedomain_reference.json"
 SPEEDS_KMH = (100.0, 300.0)
@@ -103,7 +103,7 @@ def main() -> None:
         )
     payload = {
         "description": (
-            "Time-domain FE reference (trackdeg.timedomain): energy dissipated in each ballast "
+            "Time-domain FE reference (trackdeg.core.timedomain): energy dissipated in each ballast "
             "damper during one wheel passage, per support of one period, nominal Table-1 "
             "track with one support at r = 0.25 (constant damping ratio)"
         ),

@@ -1,12 +1,14 @@
 """trackdeg: ballast degradation hotspots from the double-periodic frequency-domain wheel/track
 model of Sadri, Lu & Steenbergen (2019), J. Sound Vib. 455:203-220.
 
-The physics core (:mod:`trackdeg.params`, :mod:`trackdeg.model`) depends on numpy and scipy
-only; storage, recordings and orchestration live in their own modules and are imported lazily.
+The package is layered (``docs/ARCHITECTURE.md``): :mod:`trackdeg.core` (the physics, numpy and
+scipy only), :mod:`trackdeg.network` (the pure domain), :mod:`trackdeg.io`, :mod:`trackdeg.store`,
+:mod:`trackdeg.pipeline` (the one orchestrator), :mod:`trackdeg.orchestration` (Prefect),
+:mod:`trackdeg.studies` and :mod:`trackdeg.cli`. The names below are the solver's front door.
 """
 
-from trackdeg.model import Receptance, Result, SolverSettings, receptance, solve, solve_hotspot
-from trackdeg.params import (
+from trackdeg.core.model import Receptance, Result, SolverSettings, receptance, solve, solve_hotspot
+from trackdeg.core.params import (
     NOMINAL_SUPPORT,
     RAIL_PROFILES,
     TABLE1,
@@ -18,7 +20,12 @@ from trackdeg.params import (
     rail_profile,
 )
 
+from trackdeg import _deprecated
+
 __version__ = "0.1.0"
+
+# the flat 0.1 module paths (trackdeg.model, trackdeg.params, ...) keep working for one release
+_deprecated.install()
 
 __all__ = [
     "NOMINAL_SUPPORT",

@@ -9,7 +9,7 @@ Read API: :func:`hotspots` (the ``hotspot_ranking`` view as a DataFrame), :func:
 Schema: :func:`upgrade`, :func:`downgrade`. See ``docs/STORE.md``.
 
 Every function takes the store URL first; ``None`` means the configured store
-(:func:`trackdeg.settings.resolve_db_url`: ``TRACKDEG_DB_URL``, else ``sqlite:///trackdeg.db``).
+(:func:`trackdeg.io.settings.resolve_db_url`: ``TRACKDEG_DB_URL``, else ``sqlite:///trackdeg.db``).
 
 Importing this package imports SQLAlchemy and pandas; the solver never imports it.
 """

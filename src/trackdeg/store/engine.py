@@ -18,7 +18,7 @@ from sqlalchemy.engine import URL, Connection, Engine, make_url
 from sqlalchemy.exc import ArgumentError, DBAPIError, NoSuchModuleError
 from sqlalchemy.pool import NullPool, StaticPool
 
-from trackdeg.settings import PASSWORD_MASK, get_settings, mask_url, resolve_db_url
+from trackdeg.io.settings import PASSWORD_MASK, get_settings, mask_url, resolve_db_url
 from trackdeg.store.errors import StoreConnectionError, StoreSchemaError, StoreURLError
 
 #: Database kinds the store supports (SQLAlchemy backend names).
@@ -29,7 +29,7 @@ _URL_EXAMPLES = "sqlite:///trackdeg.db or postgresql+psycopg://user:password@hos
 def parse_url(url: str | URL | None) -> URL:
     """``url`` as a SQLAlchemy :class:`URL`; :class:`StoreURLError` if it is not one or names
     an unsupported database. ``None`` is the configured store (``TRACKDEG_DB_URL``, else
-    ``sqlite:///trackdeg.db``; :func:`trackdeg.settings.resolve_db_url`)."""
+    ``sqlite:///trackdeg.db``; :func:`trackdeg.io.settings.resolve_db_url`)."""
     if url is None:
         url = resolve_db_url(None)
     try:

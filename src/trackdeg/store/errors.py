@@ -1,7 +1,7 @@
 """The exceptions of the hotspot store (all :class:`trackdeg.errors.TrackdegError`).
 
 No message carries a password: every URL in a message goes through
-:func:`trackdeg.settings.mask_url`.
+:func:`trackdeg.io.settings.mask_url`.
 """
 
 from __future__ import annotations

@@ -222,7 +222,7 @@ class HotspotInput:
         Support stiffness of the surrounding (nominal) track [MN/m].
     direction : "up" or "down"
         Direction of travel of the section: ``up`` towards increasing chainage (sleeper
-        index), ``down`` the other way (as in :mod:`trackdeg.sections`). A hotspot evaluated in
+        index), ``down`` the other way (as in :mod:`trackdeg.network.sections`). A hotspot evaluated in
         both directions is two hotspots (two keys) with the same sleeper range.
     """
 

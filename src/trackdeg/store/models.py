@@ -50,7 +50,7 @@ STATUS_COMPLETE = "complete"
 STATUS_WRITING = "writing"
 
 #: Direction of travel: ``up`` towards increasing chainage (sleeper index), ``down`` the other way
-#: (the vocabulary of :mod:`trackdeg.sections`).
+#: (the vocabulary of :mod:`trackdeg.network.sections`).
 DIRECTIONS = ("up", "down")
 
 
@@ -176,7 +176,7 @@ class EvaluationProfileRow(Base):
 
 
 class RankingRow(Base):
-    """The ranking of one hotspot in its run (see :mod:`trackdeg.ranking`)."""
+    """The ranking of one hotspot in its run (see :mod:`trackdeg.network.ranking`)."""
 
     __tablename__ = "rankings"
     __table_args__ = (UniqueConstraint("run_id", "rank"), Index(None, "hotspot_id", unique=True))

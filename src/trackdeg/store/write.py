@@ -1,6 +1,6 @@
 """Writing a run: one transaction, idempotent by run key.
 
-:func:`write_run` validates the inputs, ranks the hotspots (:func:`trackdeg.ranking.rank_hotspots`),
+:func:`write_run` validates the inputs, ranks the hotspots (:func:`trackdeg.network.ranking.rank_hotspots`),
 migrates the database if needed, and then writes the run, its tracks, hotspots, evaluations,
 profiles and ranking in ONE transaction:
 
@@ -31,7 +31,7 @@ from sqlalchemy import insert, select, update
 from sqlalchemy.engine import URL, Connection
 from sqlalchemy.exc import IntegrityError
 
-from trackdeg.ranking import HotspotScore, TrafficLoad, rank_hotspots
+from trackdeg.network.ranking import HotspotScore, TrafficLoad, rank_hotspots
 from trackdeg.store.engine import create_store_engine, open_connection
 from trackdeg.store.errors import StoreInputError
 from trackdeg.store.inputs import (
@@ -111,7 +111,7 @@ def _check_references(
 
 
 def rank(hotspots: Sequence[HotspotInput], evaluations: Sequence[EvaluationInput]) -> list[HotspotScore]:
-    """The ranking of the run's hotspots (:func:`trackdeg.ranking.rank_hotspots`)."""
+    """The ranking of the run's hotspots (:func:`trackdeg.network.ranking.rank_hotspots`)."""
     where = {h.key: (h.line_id, h.track) for h in hotspots}
     return rank_hotspots(
         TrafficLoad(

@@ -1,0 +1,68 @@
+"""Old module paths of trackdeg 0.1 (the flat package), kept for one release.
+
+``import trackdeg.model`` (or ``from trackdeg.model import solve``) still works and gives the
+module of the new layout, with a :class:`DeprecationWarning` that names the new path. The
+finder is installed by :mod:`trackdeg`'s ``__init__``; it resolves only the names of
+:data:`MOVED` and nothing else.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.abc
+import importlib.machinery
+import sys
+import warnings
+from types import ModuleType
+
+#: old module -> the module that holds its names now
+MOVED: dict[str, str] = {
+    "trackdeg.params": "trackdeg.core.params",
+    "trackdeg.quadrature": "trackdeg.core.quadrature",
+    "trackdeg.model": "trackdeg.core.model",
+    "trackdeg.timedomain": "trackdeg.core.timedomain",
+    "trackdeg.sections": "trackdeg.network.sections",
+    "trackdeg.ranking": "trackdeg.network.ranking",
+    "trackdeg.ingest_errors": "trackdeg.io.problems",
+    "trackdeg.ingest": "trackdeg.io.readers",
+    "trackdeg.schemas": "trackdeg.io.schemas",
+    "trackdeg.case": "trackdeg.io.case",
+    "trackdeg.recordings": "trackdeg.io.recordings",
+    "trackdeg.settings": "trackdeg.io.settings",
+    "trackdeg.runtime": "trackdeg.pipeline.runtime",
+    "trackdeg.sweep": "trackdeg.pipeline.executors",
+    "trackdeg.mapping": "trackdeg.pipeline.mapping",
+    "trackdeg.flows": "trackdeg.orchestration.flow",
+    "trackdeg.synthetic": "trackdeg.testing.synthetic",
+    "trackdeg.store.synthetic": "trackdeg.testing.store_runs",
+    "trackdeg.demo": "trackdeg.cli.demo",
+}
+
+
+class _AliasLoader(importlib.abc.Loader):
+    def __init__(self, old: str, new: str) -> None:
+        self.old, self.new = old, new
+
+    def create_module(self, spec: importlib.machinery.ModuleSpec) -> ModuleType:
+        warnings.warn(f"{self.old} is deprecated and will be removed in trackdeg 0.3; import {self.new} instead",
+                      DeprecationWarning, stacklevel=2)
+        return importlib.import_module(self.new)
+
+    def exec_module(self, module: ModuleType) -> None:
+        # the new module is already executed; the import system files it under the old name
+        return None
+
+
+class _MovedFinder(importlib.abc.MetaPathFinder):
+    def find_spec(self, fullname: str, path: object = None, target: object = None,
+                  ) -> importlib.machinery.ModuleSpec | None:
+        new = MOVED.get(fullname)
+        if new is None:
+            return None
+        return importlib.machinery.ModuleSpec(fullname, _AliasLoader(fullname, new))
+
+
+def install() -> None:
+    """Put the finder on :data:`sys.meta_path` (once)."""
+    if not any(isinstance(f, _MovedFinder) for f in sys.meta_path):
+        sys.meta_path.append(_MovedFinder())

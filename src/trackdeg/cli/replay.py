@@ -1,0 +1,78 @@
+"""``trackdeg replay RUN.rrd``: open a run's Rerun recording in the viewer.
+
+Where a display exists (``DISPLAY`` or ``WAYLAND_DISPLAY`` set) the Rerun viewer that ships with
+``rerun-sdk`` is started on the file; otherwise (or with ``--print``) the command checks the file
+and prints how to open it elsewhere, and exits 0. A missing or invalid file exits with code 2.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from trackdeg.cli.app import app, fail
+
+DISPLAY_VARIABLES = ("DISPLAY", "WAYLAND_DISPLAY")
+
+
+def has_display() -> bool:
+    """Whether a graphical display is available (``DISPLAY`` or ``WAYLAND_DISPLAY`` is set)."""
+    return any(os.environ.get(name) for name in DISPLAY_VARIABLES)
+
+
+def viewer_command(path: Path) -> list[str]:
+    """The command that opens ``path`` in the Rerun viewer: the ``rerun`` next to this Python, else on PATH,
+    else ``python -m rerun``."""
+    local = Path(sys.executable).with_name("rerun")
+    if local.is_file():
+        return [str(local), str(path)]
+    found = shutil.which("rerun")
+    if found:
+        return [found, str(path)]
+    return [sys.executable, "-m", "rerun", str(path)]
+
+
+def _launch_viewer(command: list[str]) -> int:
+    """Run the viewer until it is closed; its exit code."""
+    return subprocess.call(command)  # our own rerun executable on a checked file
+
+
+def _instructions(path: Path) -> str:
+    return "\n".join(
+        [
+            f"{path}: no display here (DISPLAY and WAYLAND_DISPLAY are unset).",
+            "Open it on a machine with a display:",
+            f"    rerun {path}",
+            "or inspect it headless:",
+            f"    rerun rrd stats {path}",
+            f"    rerun rrd print {path}",
+        ]
+    )
+
+
+@app.command()
+def replay(
+    recording: Annotated[Path, typer.Argument(help="A run's Rerun recording (run-<id>.rrd).", show_default=False)],
+    print_only: Annotated[
+        bool, typer.Option("--print", help="Only check the file and print how to open it; start no viewer.")
+    ] = False,
+) -> None:
+    """Open a run's Rerun recording in the viewer (where a display exists), else say how to open it."""
+    from trackdeg.io.recordings import RecordingError, check_rrd
+
+    try:
+        check_rrd(recording)
+    except RecordingError as err:
+        raise fail(str(err)) from err
+    if print_only or not has_display():
+        typer.echo(_instructions(recording))
+        return
+    code = _launch_viewer(viewer_command(recording))
+    if code != 0:
+        raise fail(f"the Rerun viewer exited with code {code}", code=1)

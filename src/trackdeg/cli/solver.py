@@ -1,0 +1,170 @@
+"""``trackdeg solve`` and ``trackdeg receptance``: the physics core on one case file."""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+
+from trackdeg.cli.app import app, fail
+from trackdeg.errors import CaseFileError, ConvergenceWarning, ParameterError
+
+CaseArg = Annotated[Path, typer.Argument(help="Case file (JSON, schemas/v1/case.schema.json).")]
+
+
+def _load(path: Path):  # noqa: ANN202 - returns trackdeg.io.case.Case
+    from trackdeg.io.case import load_case
+
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", ConvergenceWarning)
+            case = load_case(path)
+    except CaseFileError as exc:
+        raise fail(str(exc)) from exc
+    for w in caught:
+        typer.echo(f"warning: {w.message}", err=True)
+    return case
+
+
+@app.command()
+def solve(
+    case: CaseArg,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+) -> None:
+    """Energy dissipated in each ballast damper per wheel passage, and the indicators."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from trackdeg.core.model import solve as solve_case
+
+    c = _load(case)
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", ConvergenceWarning)
+            result = solve_case(c.track, c.wheel, c.speed, c.settings)
+    except ParameterError as exc:
+        key = "speed_kmh" if exc.parameter == "speed" else exc.parameter
+        raise fail(f"{case}: {key}: {exc.problem}") from exc
+    for w in caught:
+        typer.echo(f"warning: {w.message}", err=True)
+    if as_json:
+        typer.echo(json.dumps(result.to_dict(), indent=2))
+        return
+    console = Console()
+    table = Table(title=f"{case.name}: {c.speed * 3.6:.0f} km/h, N = {c.track.n_supports}")
+    table.add_column("support", justify="right")
+    table.add_column("k_b [MN/m]", justify="right")
+    table.add_column("E [J]", justify="right")
+    table.add_column("DD [J]", justify="right")
+    for i, e in enumerate(result.energy):
+        dd = f"{result.dd[i]:+.4f}" if i < result.dd.size else ""
+        mark = " *" if i in c.track.degraded else ""
+        table.add_row(f"{i}{mark}", f"{c.track.supports[i].ballast_stiffness / 1e6:.1f}", f"{e:.4f}", dd)
+    console.print(table)
+    console.print(
+        f"RMS {result.rms:.4f} J   RMS(DD) {result.rms_dd:.4f} J   MDD {result.mdd:.4f} J at DD index "
+        f"{result.mdd_index}   uniform E {result.uniform_energy:.4f} J"
+    )
+    status = "converged" if result.converged else "NOT CONVERGED"
+    s = result.settings
+    trunc = "not estimated (nh pinned)" if s["truncation_error"] is None else f"{s['truncation_error']:.2g}"
+    ends = "" if s["end_deviation"] is None else f"; end supports {s['end_deviation']:.2%} off uniform"
+    console.print(f"{status}: error estimate {result.error_estimate:.2g} (tolerance {c.settings.tolerance:g}; "
+                  f"truncation {trunc}{ends}); nh = {s['sleeper_harmonics']}, Nt = {s['harmonics_nt']}")
+
+
+@app.command()
+def receptance(
+    case: CaseArg,
+    support: Annotated[
+        int | None, typer.Option(help="Support index in the period (default: first degraded, else 0).")
+    ] = None,
+    midspan: Annotated[bool, typer.Option("--midspan", help="Halfway between the support and the next.")] = False,
+    fmin: Annotated[float, typer.Option(help="Lowest frequency [Hz].")] = 5.0,
+    fmax: Annotated[float, typer.Option(help="Highest frequency [Hz].")] = 2500.0,
+    points: Annotated[int, typer.Option(help="Number of frequencies (log-spaced).")] = 400,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+) -> None:
+    """Stationary rail receptance (displacement / force) of the case's track period."""
+    from trackdeg.core.model import receptance as track_receptance
+
+    c = _load(case)
+    if not 0 < fmin < fmax:
+        raise fail(f"--fmin/--fmax: need 0 < fmin < fmax, got {fmin}, {fmax}")
+    if points < 2:
+        raise fail(f"--points: need at least 2, got {points}")
+    try:
+        r = track_receptance(c.track, np.geomspace(fmin, fmax, points), support=support, midspan=midspan)
+    except ParameterError as exc:
+        raise fail(f"{case}: --{exc.parameter}: {exc.problem}") from exc
+    if as_json:
+        out = {
+            "frequency_Hz": r.frequency.tolist(),
+            "receptance_re_m_per_N": r.receptance.real.tolist(),
+            "receptance_im_m_per_N": r.receptance.imag.tolist(),
+            "peaks_Hz": r.peaks_Hz.tolist(),
+            "position_m": r.position,
+        }
+        typer.echo(json.dumps(out))
+        return
+    typer.echo(f"receptance at x = {r.position:.3f} m of the period; peaks of |alpha|:")
+    for f in r.peaks_Hz:
+        i = int(np.argmin(np.abs(r.frequency - f)))
+        typer.echo(f"  {f:8.1f} Hz   |alpha| = {abs(r.receptance[i]):.3e} m/N")
+
+
+@app.command()
+def sweep(
+    case: CaseArg,
+    speeds: Annotated[str, typer.Option(help="START:STOP:STEP (inclusive) or a comma list [km/h].")] = "10:300:5",
+    jobs: Annotated[int, typer.Option(help="Worker processes.")] = 1,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+) -> None:
+    """The indicators over a speed range (the x-axis of every figure in the paper)."""
+    from functools import partial
+
+    from trackdeg.io.case import solve_case_at
+    from trackdeg.pipeline.executors import parallel_map, parse_speeds
+
+    if jobs < 1:
+        raise fail(f"--jobs: need at least 1 worker process, got {jobs}")
+    c = _load(case)
+    try:
+        kmh = parse_speeds(speeds)
+        if kmh.size == 0:
+            raise ParameterError("speeds", "no speed given")
+        for v in kmh:  # every speed checked before any solve
+            if not 0 < v < c.track.critical_speed() * 3.6:
+                raise ParameterError("speeds", f"{v:g} km/h is not in (0, critical speed "
+                                     f"{c.track.critical_speed() * 3.6:.0f} km/h)")
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", ConvergenceWarning)
+            # N1/N3 that the case leaves open are chosen again at every speed
+            results = parallel_map(partial(solve_case_at, c), list(kmh / 3.6), jobs)
+    except ParameterError as exc:
+        name = "--speeds" if exc.parameter in ("speeds", "speed") else exc.parameter
+        raise fail(f"{case}: {name}: {exc.problem}") from exc
+    for w in caught:
+        typer.echo(f"warning: {w.message}", err=True)
+    out = {
+        "speed_kmh": kmh.tolist(),
+        "rms_J": [r.rms for r in results],
+        "mdd_J": [r.mdd for r in results],
+        "mdd_index": [r.mdd_index for r in results],
+        "rms_dd_J": [r.rms_dd for r in results],
+        "dd_degraded_J": [None if np.isnan(r.dd_degraded) else r.dd_degraded for r in results],
+        "uniform_energy_J": [r.uniform_energy for r in results],
+        "converged": [r.converged for r in results],
+    }
+    if as_json:
+        typer.echo(json.dumps(out))
+        return
+    typer.echo(f"{'km/h':>7} {'RMS [J]':>9} {'MDD [J]':>9} {'at':>4} {'RMS(DD)':>9} {'E_uni [J]':>9}")
+    for i, v in enumerate(kmh):
+        flag = "" if out["converged"][i] else "  (not converged)"
+        typer.echo(f"{v:7.1f} {out['rms_J'][i]:9.4f} {out['mdd_J'][i]:9.4f} {out['mdd_index'][i]:4d} "
+                   f"{out['rms_dd_J'][i]:9.4f} {out['uniform_energy_J'][i]:9.4f}{flag}")

@@ -1,0 +1,122 @@
+"""``trackdeg study`` and ``trackdeg design``: the paper's parametric studies and its design
+chart (§3 of Sadri, Lu & Steenbergen 2019) from the command line.
+
+Heavy imports (pandas, matplotlib, the solver) stay inside the commands so that
+``trackdeg --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from trackdeg.cli.app import app, fail
+
+# Kept here (not imported from trackdeg.studies.runner) so that building the CLI imports no numerics.
+_STUDY_NAMES = ("convergence", "damping-benchmark", "stiffness-ratio", "degraded-count", "subgrade",
+                "parameters", "design-chart")
+
+
+@app.command()
+def study(
+    name: Annotated[str, typer.Argument(help=f"One of: {', '.join(_STUDY_NAMES)}, or all.")],
+    out: Annotated[Path, typer.Option(help="Output folder; each study writes OUT/NAME/.")] = Path("study"),
+    jobs: Annotated[int, typer.Option(help="Worker processes (default: all cores).")] = 0,
+    resolution: Annotated[
+        str, typer.Option(help="full (10-300 km/h in 5 km/h steps) or coarse (a quick look).")
+    ] = "full",
+) -> None:
+    """Reproduce a figure of the paper: PNG + CSV + summary.md in OUT/NAME/."""
+    import os
+
+    from trackdeg.errors import ParameterError
+    from trackdeg.studies.runner import RESOLUTIONS, STUDY_NAMES, run_study
+
+    names = list(STUDY_NAMES) if name == "all" else [name]
+    if name != "all" and name not in STUDY_NAMES:
+        raise fail(f"unknown study {name!r}; valid: {', '.join(STUDY_NAMES)}, all")
+    if resolution not in RESOLUTIONS:
+        raise fail(f"--resolution: unknown {resolution!r}; valid: {', '.join(RESOLUTIONS)}")
+    if jobs < 0:
+        raise fail(f"--jobs: must be >= 0 (0 = all cores), got {jobs}")
+    jobs = jobs or (os.cpu_count() or 1)
+    t_all = time.perf_counter()
+    for n in names:
+        t0 = time.perf_counter()
+        try:
+            folder, _ = run_study(n, out, res=resolution, jobs=jobs)
+        except ParameterError as exc:
+            raise fail(str(exc)) from exc
+        typer.echo(f"{n}: {time.perf_counter() - t0:.0f} s -> {folder}/summary.md")
+    if len(names) > 1:
+        typer.echo(f"all studies: {time.perf_counter() - t_all:.0f} s")
+
+
+@app.command()
+def design(
+    speed: Annotated[float, typer.Option("--speed", help="Operating speed, km/h.")],
+    ballast_stiffness: Annotated[
+        float, typer.Option("--ballast-stiffness", help="Ballast/subgrade stiffness k_b per support [MN/m].")
+    ],
+    r: Annotated[float, typer.Option("--r", help="Stiffness ratio r = k_b,0/k_b,1 of the degraded support.")] = 0.25,
+    rail: Annotated[str, typer.Option(help="Rail profile: 54E1 or 60E1.")] = "54E1",
+    unsprung_mass: Annotated[float, typer.Option(help="Unsprung wheel mass, kg.")] = 900.0,
+    pad_min: Annotated[float, typer.Option(help="Lowest pad stiffness [MN/m].")] = 30.0,
+    pad_max: Annotated[float, typer.Option(help="Highest pad stiffness [MN/m].")] = 1000.0,
+    points: Annotated[int, typer.Option(help="Pad stiffnesses on the curve (log-spaced).")] = 25,
+    jobs: Annotated[int, typer.Option(help="Worker processes (default: all cores).")] = 0,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+    out: Annotated[
+        Path | None, typer.Option(help="Also write design.png and design.csv into this folder.")
+    ] = None,
+) -> None:
+    """The pad stiffness that minimises expected degradation (MDD, and RMS) for your track.
+
+    The design chart of §3.6 in the paper for one speed and ballast stiffness: MDD and RMS
+    over pad stiffness, with one degraded support of ratio r (constant damping ratio).
+    """
+    import os
+
+    from trackdeg.core.params import Wheel, rail_profile
+    from trackdeg.errors import ParameterError
+    from trackdeg.studies.runner import design as run_design
+    from trackdeg.studies.runner import plot_design
+
+    if not speed > 0:
+        raise fail(f"--speed: must be > 0 km/h, got {speed}")
+    if not ballast_stiffness > 0:
+        raise fail(f"--ballast-stiffness: must be > 0 MN/m, got {ballast_stiffness}")
+    if jobs < 0:
+        raise fail(f"--jobs: must be >= 0 (0 = all cores), got {jobs}")
+    try:
+        result = run_design(
+            speed, ballast_stiffness, ratio=r, pad_range_MN=(pad_min, pad_max), points=points,
+            rail=rail_profile(rail), wheel=Wheel(unsprung_mass=unsprung_mass),
+            jobs=jobs or (os.cpu_count() or 1), show_progress=not as_json,
+        )
+    except ParameterError as exc:
+        option = {"rail_profile": "rail", "pad_range": "pad-min/--pad-max", "speed": "speed"}.get(
+            exc.parameter, exc.parameter.replace("_", "-"))
+        raise fail(f"--{option}: {exc.problem}") from exc
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        result.curve.to_csv(out / "design.csv", index=False)
+        plot_design(result, out / "design.png")
+    if as_json:
+        typer.echo(json.dumps(result.to_dict()))
+        return
+    typer.echo(f"{speed:g} km/h, k_b = {ballast_stiffness:g} MN/m, r = {r:g}, {rail}, m_w = {unsprung_mass:g} kg")
+    typer.echo(f"{'k_p [MN/m]':>11} {'MDD [J]':>9} {'RMS [J]':>9}")
+    for kp, mdd, rms in zip(result.curve["kp_MN"], result.curve["mdd_J"], result.curve["rms_J"], strict=True):
+        typer.echo(f"{kp:11.1f} {mdd:9.4f} {rms:9.4f}")
+    typer.echo(f"pad stiffness minimising MDD: {result.kp_opt_mdd_MN:.0f} MN/m (MDD {result.mdd_min_J:.4f} J)")
+    typer.echo(f"pad stiffness minimising RMS: {result.kp_opt_rms_MN:.0f} MN/m (RMS {result.rms_min_J:.4f} J)")
+    for label, k in (("MDD", result.kp_opt_mdd_MN), ("RMS", result.kp_opt_rms_MN)):
+        if k <= pad_min * 1.0001 or k >= pad_max * 0.9999:
+            typer.echo(f"note: the {label} optimum lies at the end of the range searched", err=True)
+    if out is not None:
+        typer.echo(f"curve: {out / 'design.csv'}, figure: {out / 'design.png'}")

@@ -1,0 +1,1 @@
+"""Prefect orchestration: a flow whose tasks wrap the steps of :mod:`trackdeg.pipeline`."""

@@ -1,0 +1,306 @@
+"""The Prefect 3 flow ``rank-network``: thin tasks around :mod:`trackdeg.pipeline.steps`.
+
+Tasks, in order:
+
+1. ``ingest-and-map`` — :func:`trackdeg.pipeline.steps.load_and_map` (bad input fails here, before
+   anything is written; the N1/N3 calibrations run where the solves run);
+2. ``evaluate`` — :func:`trackdeg.pipeline.steps.evaluate_section`, one task per section x traffic
+   class (``task.map``), cached on :func:`trackdeg.pipeline.steps.evaluation_cache_key` (section key
+   and model content, traffic class, solver version and settings) with persisted results, so a
+   re-run after a crash reuses every finished solve;
+3. ``store`` — :func:`trackdeg.store.write_run` (one transaction, idempotent by run key),
+   retried 3 times after 1, 2 and 4 s;
+4. ``recordings`` — MCAP and Rerun files, staged in a temporary folder and moved into
+   ``out_dir`` at the end (on Dask, the MCAP file is written on a worker meanwhile);
+5. ``artifact`` — a markdown artifact ``hotspot-ranking`` with the top hotspots and the
+   per-line summary.
+
+Where the solves run: the flow's task runner (:data:`LOCAL_TASK_RUNNER`, see
+``docs/DEPLOYMENT.md`` for the measured choice), or with ``dask_address`` a prefect-dask
+``DaskTaskRunner(address=...)``. Dask workers need a Prefect API to report to: run them
+against a Prefect server (``PREFECT_API_URL``); without one every worker process starts its
+own temporary server (slow, but correct), and the flow logs a warning saying so.
+
+Import this module only after the Prefect environment is set (``PREFECT_HOME``, telemetry
+off): :func:`trackdeg.cli.run.configure_prefect_environment` does it for the CLI.
+"""
+
+from __future__ import annotations
+
+import shutil
+import time
+from collections.abc import Callable, Sequence
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from prefect import flow, get_run_logger, task
+from prefect.artifacts import create_markdown_artifact
+from prefect.cache_policies import NO_CACHE
+from prefect.context import TaskRunContext
+from prefect.futures import PrefectFuture, as_completed
+from prefect.settings import PREFECT_API_URL
+from prefect.task_runners import ThreadPoolTaskRunner
+from prefect.utilities.annotations import quote
+
+from trackdeg.io.readers import TrafficClass
+from trackdeg.network.sections import Section
+from trackdeg.pipeline import steps as pipeline
+
+#: Concurrent solves of the default (local) runner. Two threads on two cores: the solver's
+#: numpy kernels release the GIL for part of each solve (measured speed-up in DEPLOYMENT.md).
+LOCAL_WORKERS = 2
+
+#: Above this many solves the flow batches them (AUTO_BATCH_SIZE per task, each batch over
+#: LOCAL_WORKERS processes): Prefect's per-task overhead (~50-100 ms measured) exceeds a solve.
+AUTO_BATCH_THRESHOLD = 400
+AUTO_BATCH_SIZE = 100
+
+#: The flow's default task runner.
+LOCAL_TASK_RUNNER = ThreadPoolTaskRunner(max_workers=LOCAL_WORKERS)
+
+#: Key of the markdown artifact.
+ARTIFACT_KEY = "hotspot-ranking"
+
+#: Store write retries and their delays [s].
+STORE_RETRIES = 3
+STORE_RETRY_DELAYS_S = [1, 2, 4]
+
+
+# --------------------------------------------------------------------------------------
+# Progress hooks (the CLI's progress bar; called in the flow's process)
+# --------------------------------------------------------------------------------------
+_progress: dict[str, Callable[[int], None] | None] = {"total": None, "done": None}
+
+
+def set_progress(on_total: Callable[[int], None] | None, on_done: Callable[[int], None] | None) -> None:
+    """Install callbacks: ``on_total(n)`` once the number of solves is known, ``on_done(k)``
+    after each finished (or cached) solve. ``None`` removes them."""
+    _progress["total"], _progress["done"] = on_total, on_done
+
+
+def _report(name: str, value: int) -> None:
+    hook = _progress[name]
+    if hook is not None:
+        hook(value)
+
+
+# --------------------------------------------------------------------------------------
+# Tasks
+# --------------------------------------------------------------------------------------
+def evaluation_task_cache_key(context: TaskRunContext | None, parameters: dict[str, Any]) -> str:
+    """Prefect ``cache_key_fn`` of the evaluate task (see :func:`trackdeg.pipeline.steps.evaluation_cache_key`)."""
+    return "evaluate-" + pipeline.evaluation_cache_key(parameters["section"], parameters["traffic"])
+
+
+@task(name="ingest-and-map", cache_policy=NO_CACHE)
+def ingest_task(profile: str, operations: str, mapping: dict[str, Any],
+                dask_address: str | None = None) -> pipeline.MappedNetwork:
+    """Validate, ingest and map the network (raises InputError on bad files)."""
+    logger = get_run_logger()
+    # N1/N3 calibrations on the Dask cluster where the solves run, else over the local cores
+    # (the flow process's shared pool)
+    mapper = pipeline.dask_mapper(dask_address) if dask_address else pipeline.local_mapper(LOCAL_WORKERS)
+    mapped = pipeline.load_and_map(profile, operations, mapper=mapper, **mapping)
+    net = mapped.network
+    logger.info("mapped %d track(s), %d profile rows, %d section(s) in %.2f s (+ %.2f s profiles)",
+                len(net.summaries), net.n_rows, len(net.sections), mapped.timings["map_s"],
+                mapped.timings["profiles_s"])
+    for w in net.warnings[:20]:
+        logger.warning("input warning: %s", w)
+    return mapped
+
+
+@task(name="evaluate", cache_key_fn=evaluation_task_cache_key, persist_result=True,
+      task_run_name="evaluate {section.key} {traffic.name}")
+def evaluate_task(section: Section, traffic: TrafficClass) -> pipeline.EvaluationOutcome:
+    """One solve (cached on content; a cached result does not run this body)."""
+    out = pipeline.evaluate_section(section, traffic)
+    get_run_logger().debug("solved %s %s in %.3f s", section.key, traffic.name, out.solve_s)
+    return out
+
+
+def evaluation_batch_cache_key(context: TaskRunContext | None, parameters: dict[str, Any]) -> str:
+    """Prefect ``cache_key_fn`` of the batch task: a hash of its jobs' cache keys, in order."""
+    import hashlib
+
+    keys = "".join(pipeline.evaluation_cache_key(s, t) for s, t in parameters["jobs"])
+    return "evaluate-batch-" + hashlib.sha256(keys.encode("ascii")).hexdigest()
+
+
+@task(name="evaluate-batch", cache_key_fn=evaluation_batch_cache_key, persist_result=True,
+      task_run_name="evaluate-batch from {jobs[0][0].key}")
+def evaluate_batch_task(jobs: list[tuple[Section, TrafficClass]], workers: int = 1) -> list[pipeline.EvaluationOutcome]:
+    """Several solves in one task run (``batch_size`` > 1: less Prefect overhead per solve on big
+    networks; a crash then re-solves whole unfinished batches), over ``workers`` local processes
+    (:func:`trackdeg.pipeline.steps.solve_batch`; 1 on Dask workers)."""
+    return pipeline.solve_batch(jobs, workers)
+
+
+@task(name="store", retries=STORE_RETRIES, retry_delay_seconds=STORE_RETRY_DELAYS_S, cache_policy=NO_CACHE)
+def store_task(db_url: str | None, inputs: pipeline.StoreInputs) -> Any:
+    """Write the run to the store in one transaction (retried with back-off)."""
+    from trackdeg.io.settings import mask_url, resolve_db_url
+
+    t0 = time.perf_counter()
+    outcome = pipeline.write_store(db_url, inputs)
+    get_run_logger().info("%s run %d (%s...) in %s: %d hotspot(s), %d evaluation(s), %.2f s",
+                          "wrote" if outcome.created else "found existing", outcome.run_id,
+                          outcome.run_key[:12], mask_url(resolve_db_url(db_url)), len(inputs.hotspots),
+                          len(inputs.evaluations), time.perf_counter() - t0)
+    return outcome
+
+
+@task(name="recordings", cache_policy=NO_CACHE)
+def recordings_task(mapped: pipeline.MappedNetwork, outcomes: list[pipeline.EvaluationOutcome],
+                    inputs: pipeline.StoreInputs, run_id: int, run_key: str,
+                    out_dir: str, db_url: str | None, dask_address: str | None = None) -> pipeline.RecordingPaths:
+    """Write ``run-<id>.mcap`` / ``.rrd`` into a staging folder, then move them into ``out_dir``
+    (with ``dask_address``, the MCAP file is written on a worker of that cluster meanwhile)."""
+    t0 = time.perf_counter()
+    staging = pipeline.staging_dir_for(out_dir)
+    try:
+        ids = pipeline.store_hotspot_ids(db_url, run_id)
+        staged = pipeline.build_recordings(mapped, outcomes, inputs, run_id, run_key, staging, ids,
+                                           dask_address=dask_address)
+        paths = pipeline.publish_recordings(staged, out_dir)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    get_run_logger().info("recordings %s, %s in %.2f s", paths.mcap, paths.rrd, time.perf_counter() - t0)
+    return paths
+
+
+def ranking_markdown(result: pipeline.NetworkResult) -> str:
+    """The artifact: run identity, timings, the top hotspots and the per-line summary."""
+    lines = [f"# Hotspot ranking, run {result.run_id}", "",
+             f"run key `{result.run_key[:16]}`, {result.n_sections} section(s), "
+             f"{result.n_evaluations} evaluation(s)", "",
+             "| rank | hotspot | line | track | chainage [m] | min r | worst traffic | MDD [J] | score [J/yr] |",
+             "|---:|---|---|---|---:|---:|---|---:|---:|"]
+    for r in result.ranking:
+        lines.append(f"| {r['rank']} | `{r['hotspot']}` | {r['line_id']} | {r['track']} | {r['chainage_m']:.1f} "
+                     f"| {r['min_r']:.3f} | {r['worst_traffic']} | {r['worst_mdd_J']:.3f} "
+                     f"| {r['score_J_per_year']:.4g} |")
+    lines += ["", "## Per line", "", "| line | tracks | length [km] | hotspots | summed score [J/yr] |",
+              "|---|---:|---:|---:|---:|"]
+    for s in result.line_summary:
+        lines.append(f"| {s['line_id']} | {s['tracks']} | {s['length_km']:.2f} | {s['hotspots']} "
+                     f"| {s['score_J_per_year']:.4g} |")
+    lines += ["", "## Timings [s]", "", " ".join(f"{k}={v:.2f}" for k, v in result.timings.items())]
+    return "\n".join(lines)
+
+
+@task(name="artifact", cache_policy=NO_CACHE)
+def artifact_task(result: pipeline.NetworkResult) -> Any:
+    """Publish :func:`ranking_markdown` as the ``hotspot-ranking`` markdown artifact."""
+    return create_markdown_artifact(key=ARTIFACT_KEY, markdown=ranking_markdown(result),
+                                    description=f"Top {len(result.ranking)} hotspots of run {result.run_id}")
+
+
+# --------------------------------------------------------------------------------------
+# The flow
+# --------------------------------------------------------------------------------------
+def _collect(futures: Sequence[PrefectFuture[Any]], sizes: Sequence[int] | None = None) -> list[Any]:
+    """The futures' results in order; reports ``sizes[i]`` solves done as future i finishes."""
+    index = {id(f): i for i, f in enumerate(futures)}
+    for done in as_completed(list(futures)):
+        _report("done", sizes[index[id(done)]] if sizes is not None else 1)
+    return [f.result() for f in futures]
+
+
+def _evaluate(jobs: list[tuple[Section, TrafficClass]], dask_address: str | None,
+              batch_size: int | None = None) -> list[pipeline.EvaluationOutcome]:
+    if not jobs:
+        return []
+    if batch_size is None:
+        batch_size = AUTO_BATCH_SIZE if dask_address is None and len(jobs) > AUTO_BATCH_THRESHOLD else 1
+    if batch_size > 1:
+        batches = [jobs[i:i + batch_size] for i in range(0, len(jobs), batch_size)]
+        if dask_address is None:
+            futures = evaluate_batch_task.map([quote(b) for b in batches], workers=LOCAL_WORKERS)
+            results = _collect(futures, [len(b) for b in batches])
+        else:
+            results = _on_dask(evaluate_batch_task, [{"jobs": b} for b in batches], dask_address,
+                               [len(b) for b in batches])
+        return [o for batch in results for o in batch]
+    if dask_address is None:
+        # quote(): no parameter introspection of the (deep) section dataclasses; it cost
+        # ~50 ms per task run, more than the solve itself.
+        return _collect(evaluate_task.map([quote(s) for s, _ in jobs], [quote(t) for _, t in jobs]))
+    # plain parameters here: a runner's own submit() does not unwrap quote() before naming the run
+    return _on_dask(evaluate_task, [{"section": s, "traffic": t} for s, t in jobs], dask_address)
+
+
+def _on_dask(the_task: Any, parameters: list[dict[str, Any]], dask_address: str,
+             sizes: Sequence[int] | None = None) -> list[Any]:
+    from prefect_dask import DaskTaskRunner
+
+    if PREFECT_API_URL.value() is None:
+        get_run_logger().warning(
+            "dask: no PREFECT_API_URL, so every Dask worker starts its own temporary Prefect server; "
+            "run the workers against a Prefect server (docs/DEPLOYMENT.md)")
+    with DaskTaskRunner(address=dask_address) as runner:
+        futures = [runner.submit(the_task, p) for p in parameters]
+        return _collect(futures, sizes)
+
+
+@flow(name="rank-network", task_runner=LOCAL_TASK_RUNNER, log_prints=False)
+def rank_network(profile: str, operations: str, db_url: str | None = None, out_dir: str = "out",
+                 dask_address: str | None = None, mode: str = "idealised", recordings: bool = True,
+                 label: str | None = None, batch_size: int | None = None) -> pipeline.NetworkResult:
+    """Rank a network's hotspots: ingest and map, evaluate every section x traffic class,
+    store atomically, write the MCAP/Rerun recordings, publish the ranking artifact.
+
+    Parameters
+    ----------
+    profile, operations : str
+        Paths of the measurement files (``docs/INPUT.md``).
+    db_url : str, optional
+        Store URL; default ``TRACKDEG_DB_URL``, else ``sqlite:///trackdeg.db``.
+    out_dir : str
+        Folder for ``run-<id>.mcap`` / ``run-<id>.rrd``.
+    dask_address : str, optional
+        Scheduler address (``tcp://host:8786``): run the solves through prefect-dask's
+        ``DaskTaskRunner`` there; default ``TRACKDEG_DASK_ADDRESS``, else the local runner.
+    mode : {"idealised", "measured"}
+        Section model (:mod:`trackdeg.network.sections`).
+    recordings : bool
+        Write the recordings.
+    label : str, optional
+        Free text stored with the run.
+    batch_size : int, optional
+        Solves per evaluate task: 1 maps one task per section x traffic class; more cuts
+        Prefect's per-task overhead and runs each batch over the local cores (the cache then
+        holds batches). Default: 1 up to AUTO_BATCH_THRESHOLD solves, AUTO_BATCH_SIZE above.
+    """
+    from trackdeg.io.settings import get_settings
+
+    logger = get_run_logger()
+    dask_address = dask_address or get_settings().dask_address
+    started = datetime.now(UTC)
+    t0 = time.perf_counter()
+    mapped = ingest_task(profile, operations, {"mode": mode}, dask_address)
+    jobs = pipeline.evaluation_jobs(mapped)
+    _report("total", len(jobs))
+    t1 = time.perf_counter()
+    outcomes = _evaluate(jobs, dask_address, batch_size)
+    pipeline.release_local_pool()  # its workers' memory is not needed for the store and recordings
+    t2 = time.perf_counter()
+    logger.info("evaluated %d section x traffic class(es) in %.2f s (%.1f per s)", len(outcomes), t2 - t1,
+                len(outcomes) / max(t2 - t1, 1e-9))
+    timings = {**mapped.timings, "solve_s": t2 - t1}
+    inputs = pipeline.assemble_store_inputs(mapped, outcomes, started_at=started, timings=timings, label=label)
+    outcome = store_task(db_url, quote(inputs))
+    t3 = time.perf_counter()
+    timings["store_s"] = t3 - t2
+    paths = None
+    if recordings:
+        paths = recordings_task(quote(mapped), quote(outcomes), quote(inputs), outcome.run_id, outcome.run_key,
+                                str(Path(out_dir)), db_url, dask_address)
+    timings["recordings_s"] = time.perf_counter() - t3
+    timings["total_s"] = time.perf_counter() - t0
+    result = pipeline.NetworkResult(outcome.run_id, outcome.run_key, outcome.created, len(mapped.sections),
+                                    len(outcomes), pipeline.top_hotspots(inputs), paths, timings,
+                                    pipeline.line_summary(inputs))
+    artifact_task(quote(result))
+    return result

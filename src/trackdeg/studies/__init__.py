@@ -1,0 +1,1 @@
+"""The paper's parametric studies and the design chart: case runner, studies, figures."""
