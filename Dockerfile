@@ -10,9 +10,9 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     DO_NOT_TRACK=1 \
     RERUN_ANALYTICS=0
 WORKDIR /opt/trackdeg
-COPY pyproject.toml README.md ./
+COPY pyproject.toml README.md constraints.txt ./
 COPY src ./src
-COPY schemas ./schemas
 COPY flows ./flows
-RUN pip install --upgrade pip && pip install -e .
+# the same pinned versions as `make install` (constraints.txt); the schemas ship inside the package
+RUN pip install --upgrade pip && pip install -c constraints.txt '.[service]'
 CMD ["trackdeg", "--help"]

@@ -13,14 +13,15 @@ export PREFECT_SERVER_ANALYTICS_ENABLED := false
 export DO_NOT_TRACK := 1
 export RERUN_ANALYTICS := 0
 
-.PHONY: install test demo lint bench study clean
+.PHONY: install test demo lint lock bench study clean
 
 install: $(STAMP)
 
-$(STAMP): pyproject.toml
+# the service and development extras, at the versions pinned in constraints.txt
+$(STAMP): pyproject.toml constraints.txt
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[service,dev]'
 	@touch $(STAMP)
 
 test: install
@@ -28,6 +29,12 @@ test: install
 
 lint: install
 	$(BIN)/ruff check .
+	$(BIN)/mypy
+
+# constraints.txt from the current venv (after a deliberate dependency change)
+lock: install
+	{ sed -n '1,3p' constraints.txt; $(BIN)/python -m pip freeze --exclude-editable | grep -v '^trackdeg'; } > constraints.txt.new
+	mv constraints.txt.new constraints.txt
 
 demo: install
 	$(BIN)/python -m trackdeg.cli.demo

@@ -37,7 +37,7 @@ services:
       retries: 10
 
   prefect-server:
-    image: prefecthq/prefect:3.9.4-python3.11
+    image: prefecthq/prefect:3.9.8-python3.11  # = prefect in constraints.txt
     command: ["prefect", "server", "start", "--host", "0.0.0.0", "--port", "4200"]
     environment:
       PREFECT_API_DATABASE_CONNECTION_URL: postgresql+asyncpg://trackdeg:${POSTGRES_PASSWORD:-trackdeg}@postgres:5432/prefect
