@@ -71,7 +71,7 @@ services:
     command: ["dask", "worker", "tcp://dask-scheduler:8786", "--nworkers", "2", "--nthreads", "1"]
     environment:
       <<: *trackdeg-env
-      # the solver's glibc malloc thresholds (trackdeg.pipeline.runtime.malloc_environment)
+      # the solver's glibc malloc thresholds (trackdeg.pipeline.executors.malloc_environment)
       MALLOC_MMAP_THRESHOLD_: "33554432"
       MALLOC_TOP_PAD_: "67108864"
       MALLOC_TRIM_THRESHOLD_: "134217728"

@@ -12,7 +12,7 @@ Each case runs in its own Python process (fresh temporary Prefect server, empty 
 fresh SQLite store), so its peak RSS (``ru_maxrss``) is the case's own. Runners:
 
 - ``prefect`` (default): the ``rank-network`` flow, ``ThreadPoolTaskRunner(--jobs)``;
-- ``plain``: :func:`trackdeg.pipeline.steps.evaluate_network`, ``--jobs`` forked processes;
+- ``plain``: :func:`trackdeg.pipeline.orchestrator.evaluate_network`, ``--jobs`` forked processes;
 - ``--dask-compare``: the plain pipeline on a ``distributed.LocalCluster`` of 1 then 2 worker
   processes (one thread each); with ``--repeat N`` the pair N times, alternating, and the
   whole-run and per-step speed-ups of each pair and their median.
@@ -55,7 +55,7 @@ def network_files(km: float | None, workdir: Path) -> tuple[Path, Path]:
 def run_case(km: float | None, runner: str, jobs: int, workdir: Path, dask_workers: int = 0,
              batch: int = 0) -> dict[str, Any]:
     """One case in this process; returns its figures."""
-    from trackdeg.pipeline.runtime import tune_allocator
+    from trackdeg.pipeline.executors import tune_allocator
 
     tune_allocator()  # as the ``trackdeg`` command does for ``trackdeg run``
     os.environ["PREFECT_HOME"] = str(workdir / "prefect")
@@ -67,8 +67,8 @@ def run_case(km: float | None, runner: str, jobs: int, workdir: Path, dask_worke
     if dask_workers:
         from distributed import Client, LocalCluster
 
-        from trackdeg.pipeline.runtime import malloc_environment
-        from trackdeg.pipeline.steps import evaluate_network
+        from trackdeg.pipeline.executors import malloc_environment
+        from trackdeg.pipeline.orchestrator import evaluate_network
 
         os.environ.update(malloc_environment())  # the workers' allocator, as docker-compose.yml sets it
 
@@ -76,7 +76,7 @@ def run_case(km: float | None, runner: str, jobs: int, workdir: Path, dask_worke
                           dashboard_address=None) as cluster, Client(cluster) as client:
             result = evaluate_network(profile, operations, url, workdir / "out", dask_address=client)
     elif runner == "plain":
-        from trackdeg.pipeline.steps import evaluate_network
+        from trackdeg.pipeline.orchestrator import evaluate_network
 
         result = evaluate_network(profile, operations, url, workdir / "out", jobs=jobs)
     else:

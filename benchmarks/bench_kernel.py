@@ -3,9 +3,9 @@
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_kernel.py [--nodes 330] [--repeat 15]
 
 For periods of N = 33 and 60 supports with r of them differing from the reference, times
-``_StructuredKernel.integral`` on one batch of frequency nodes (best of --repeat, wall) in its
+``StructuredKernel.integral`` on one batch of frequency nodes (best of --repeat, wall) in its
 low-rank form (one (M x K r)(K r x M) product) and its class-pair form (K N^2 b^2 operations,
-any r), and checks that they agree. ``_StructuredKernel.LOW_RANK_MAX`` is chosen from this.
+any r), and checks that they agree. ``StructuredKernel.LOW_RANK_MAX`` is chosen from this.
 Prints the figures; asserts nothing.
 """
 
@@ -20,9 +20,10 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from trackdeg.core.model import _StructuredKernel, harmonic_count  # noqa: E402
+from trackdeg.core.kernels import harmonic_count  # noqa: E402
 from trackdeg.core.params import NOMINAL_SUPPORT, RAIL_PROFILES, Track  # noqa: E402
-from trackdeg.pipeline.runtime import tune_allocator  # noqa: E402
+from trackdeg.core.structured_kernel import StructuredKernel  # noqa: E402
+from trackdeg.pipeline.executors import tune_allocator  # noqa: E402
 
 
 def best_ms(fn, repeat: int) -> float:  # noqa: ANN001
@@ -52,8 +53,8 @@ def main() -> None:
                 supports[i] = NOMINAL_SUPPORT.with_ballast_ratio(float(rng.uniform(0.2, 0.9)))
             track = Track(RAIL_PROFILES["54E1"], 0.6, tuple(supports), NOMINAL_SUPPORT,
                           tuple(i for i in range(n) if supports[i] != NOMINAL_SUPPORT))
-            kern = _StructuredKernel(track, harmonic_count(n, 1), speed)
-            if kern._class_space:  # the class-space core has no low-rank form
+            kern = StructuredKernel(track, harmonic_count(n, 1), speed)
+            if kern.class_space:  # the class-space core has no low-rank form
                 continue
             omega = np.linspace(1.0, 3000.0, args.nodes)
             prep = kern.prepare(omega, omega / speed)
@@ -65,7 +66,7 @@ def main() -> None:
                 out[form] = (best_ms(run, args.repeat), run())
             diff = np.max(np.abs(out["low-rank"][1] - out["class-pair"][1])) / np.max(np.abs(out["low-rank"][1]))
             print(f"N = {n:2d} r = {r:2d}: {out['low-rank'][0]:7.2f} | {out['class-pair'][0]:7.2f} | {diff:.1e}")
-    print(f"LOW_RANK_MAX = {_StructuredKernel.LOW_RANK_MAX}")
+    print(f"LOW_RANK_MAX = {StructuredKernel.LOW_RANK_MAX}")
 
 
 if __name__ == "__main__":

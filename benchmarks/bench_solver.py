@@ -29,9 +29,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from trackdeg.core.model import SolverSettings, calibrate_section_lengths, clear_caches, solve  # noqa: E402
+from trackdeg.core import SolverSettings, calibrate_section_lengths, clear_caches, solve  # noqa: E402
 from trackdeg.core.params import NOMINAL_SUPPORT, RAIL_PROFILES, Track, Wheel, hotspot_track  # noqa: E402
-from trackdeg.pipeline.runtime import allocator_settings, tune_allocator  # noqa: E402
+from trackdeg.pipeline.executors import allocator_settings, tune_allocator  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 RAIL = RAIL_PROFILES["54E1"]
@@ -137,7 +137,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--skip-sweep", action="store_true")
     ap.add_argument("--allocator", choices=["tuned", "default"], default="tuned",
-                    help="glibc malloc thresholds: trackdeg.pipeline.runtime.tune_allocator (as the CLI and the "
+                    help="glibc malloc thresholds: trackdeg.pipeline.executors.tune_allocator (as the CLI and the "
                          "solver's worker processes) or the C library's defaults")
     args = ap.parse_args()
     if args.allocator == "tuned":

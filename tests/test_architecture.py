@@ -26,6 +26,7 @@ LAYERS: dict[str, int] = {
     "trackdeg.errors": 0,
     "trackdeg.units": 0,
     "trackdeg._deprecated": 0,
+    "trackdeg._lazy": 0,
     "trackdeg.core": 1,
     "trackdeg.network": 2,
     "trackdeg.io": 3,
@@ -189,6 +190,8 @@ def test_no_private_name_is_imported_from_another_module() -> None:
                 continue
             if target == "trackdeg" and names == ["_deprecated"]:
                 continue  # the package installs its own alias finder
+            if target == "trackdeg._lazy":
+                continue  # a module of the package's own machinery (lazy exports), public inside
             bad = [n for n in names if n.startswith("_") and not n.startswith("__")]
             if bad and target != module:
                 private.append(f"{path.relative_to(SRC)}:{line}: {target} -> {bad}")

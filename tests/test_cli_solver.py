@@ -153,9 +153,9 @@ def test_sweep_bad_options(tmp_path: Path, args: list[str], needle: str) -> None
 
 
 def test_sweep_parallel_equals_serial() -> None:
-    from trackdeg.core.model import SolverSettings
+    from trackdeg.core import SolverSettings
     from trackdeg.core.params import NOMINAL_SUPPORT, RAIL_PROFILES, Wheel, hotspot_track
-    from trackdeg.pipeline.executors import sweep
+    from trackdeg.pipeline.sweep import sweep
 
     track = hotspot_track(RAIL_PROFILES["54E1"], NOMINAL_SUPPORT, [0.5], 5, 20)
     speeds = [50 / 3.6, 150 / 3.6, 250 / 3.6]
@@ -167,15 +167,15 @@ def test_sweep_parallel_equals_serial() -> None:
 
 
 def test_tune_allocator_sets_glibc_thresholds() -> None:
-    """The CLI and the worker processes keep numpy temporaries on the heap (trackdeg.pipeline.runtime);
+    """The CLI and the worker processes keep numpy temporaries on the heap (trackdeg.pipeline.executors);
     run in a fresh interpreter, so this test process keeps its allocator, and the library's own
     import must not change it."""
     import subprocess
     import sys
 
     code = (
-        "import json, trackdeg.core.model, trackdeg.pipeline.steps\n"
-        "from trackdeg.pipeline.runtime import allocator_settings, tune_allocator\n"
+        "import json, trackdeg.core, trackdeg.pipeline.steps\n"
+        "from trackdeg.pipeline.executors import allocator_settings, tune_allocator\n"
         "assert allocator_settings() == {}, 'importing the library tuned the allocator'\n"
         "print(json.dumps([tune_allocator(), allocator_settings(), tune_allocator()]))\n"
     )
@@ -184,7 +184,7 @@ def test_tune_allocator_sets_glibc_thresholds() -> None:
     if not sys.platform.startswith("linux"):
         assert first is False
         return
-    from trackdeg.pipeline.runtime import MMAP_THRESHOLD, TOP_PAD, TRIM_THRESHOLD
+    from trackdeg.pipeline.executors import MMAP_THRESHOLD, TOP_PAD, TRIM_THRESHOLD
 
     assert first is True
     assert settings == {"mmap_threshold": MMAP_THRESHOLD, "top_pad": TOP_PAD, "trim_threshold": TRIM_THRESHOLD}

@@ -25,14 +25,17 @@ def test_old_module_path_warns_and_gives_the_new_module(old: str) -> None:
     sys.modules.pop(old, None)
     with pytest.warns(DeprecationWarning, match=MOVED[old].replace(".", r"\.")):
         module = importlib.import_module(old)
-    assert module is importlib.import_module(MOVED[old])
+    new = importlib.import_module(MOVED[old])
+    assert module is new
+    assert new.__spec__ is not None
+    assert new.__spec__.name == MOVED[old]  # the alias leaves the new module's own spec alone
     for name in OLD_NAMES.get(old, ()):
         assert hasattr(module, name), f"{old}.{name} no longer resolves"
 
 
 def test_from_import_of_an_old_path() -> None:
     sys.modules.pop("trackdeg.model", None)
-    with pytest.warns(DeprecationWarning):
+    with pytest.warns(DeprecationWarning, match=r"import trackdeg\.core instead"):
         from trackdeg.model import solve
     assert solve is trackdeg.solve
 

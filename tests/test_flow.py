@@ -15,7 +15,8 @@ import yaml
 from typer.testing import CliRunner
 
 from trackdeg.cli.app import app
-from trackdeg.pipeline import steps as pipeline
+from trackdeg.pipeline.orchestrator import evaluate_network
+from trackdeg.pipeline.results import NetworkResult
 from trackdeg.store import hotspots, runs
 from trackdeg.testing.synthetic import write_network
 
@@ -60,10 +61,10 @@ def network(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 
 @pytest.fixture(scope="module")
-def reference(network: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> pipeline.NetworkResult:
+def reference(network: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> NetworkResult:
     """The same network through the plain pipeline (no Prefect, no cache)."""
     base = tmp_path_factory.mktemp("ref")
-    return pipeline.evaluate_network(network["profile"], network["operations"], f"sqlite:///{base / 'ref.db'}",
+    return evaluate_network(network["profile"], network["operations"], f"sqlite:///{base / 'ref.db'}",
                                      base / "out", recordings=False)
 
 
@@ -72,7 +73,7 @@ def flow_ranking(url: str, run_id: int) -> list[tuple[str, int, float]]:
     return list(zip(frame["hotspot_key"], frame["rank"].astype(int), frame["score_J_per_year"], strict=True))
 
 
-def check_flow_run(network: dict[str, Path], reference: pipeline.NetworkResult, url: str, out: Path) -> None:
+def check_flow_run(network: dict[str, Path], reference: NetworkResult, url: str, out: Path) -> None:
     from trackdeg.orchestration.flow import rank_network
 
     result = rank_network(str(network["profile"]), str(network["operations"]), db_url=url, out_dir=str(out))
@@ -94,18 +95,18 @@ def check_flow_run(network: dict[str, Path], reference: pipeline.NetworkResult, 
     assert result.recordings.mcap.parent == out
 
 
-def test_flow_into_sqlite(network: dict[str, Path], reference: pipeline.NetworkResult, tmp_path: Path) -> None:
+def test_flow_into_sqlite(network: dict[str, Path], reference: NetworkResult, tmp_path: Path) -> None:
     url = f"sqlite:///{tmp_path / 'flow.db'}"
     check_flow_run(network, reference, url, tmp_path / "out")
     assert len(runs(url)) == 1
 
 
-def test_flow_into_postgresql(network: dict[str, Path], reference: pipeline.NetworkResult, pg_url: str,
+def test_flow_into_postgresql(network: dict[str, Path], reference: NetworkResult, pg_url: str,
                               tmp_path: Path) -> None:
     check_flow_run(network, reference, pg_url, tmp_path / "out")
 
 
-def test_flow_in_batches_gives_the_same_ranking(network: dict[str, Path], reference: pipeline.NetworkResult,
+def test_flow_in_batches_gives_the_same_ranking(network: dict[str, Path], reference: NetworkResult,
                                                tmp_path: Path) -> None:
     from trackdeg.orchestration.flow import rank_network
 
@@ -223,7 +224,7 @@ def test_compose_file_services_images_ports_environment() -> None:
     assert "recordings:/recordings" in worker["volumes"]
     assert services["dask-worker"]["image"] == worker["image"] == services["dask-scheduler"]["image"]
     assert services["dask-worker"]["environment"]["PREFECT_API_URL"] == env["PREFECT_API_URL"]
-    from trackdeg.pipeline.runtime import malloc_environment
+    from trackdeg.pipeline.executors import malloc_environment
 
     assert malloc_environment().items() <= services["dask-worker"]["environment"].items()
     assert {"pgdata", "recordings"} <= set(compose["volumes"])

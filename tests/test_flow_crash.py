@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from trackdeg.pipeline import orchestrator
 from trackdeg.pipeline import steps as pipeline
 from trackdeg.store import hotspots, runs
 from trackdeg.testing.synthetic import write_network
@@ -110,7 +111,7 @@ def test_killed_run_reruns_to_the_same_result_reusing_finished_solves(tmp_path: 
 
     # the same as an uninterrupted run, stored once
     ref_url = f"sqlite:///{tmp_path / 'ref.db'}"
-    reference = pipeline.evaluate_network(files["profile"], files["operations"], ref_url, tmp_path / "ref",
+    reference = orchestrator.evaluate_network(files["profile"], files["operations"], ref_url, tmp_path / "ref",
                                           recordings=False)
     got, want = hotspots(url), hotspots(ref_url)
     assert list(got["hotspot_key"]) == list(want["hotspot_key"])

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from trackdeg.pipeline import steps as pipeline
+from trackdeg.pipeline.orchestrator import evaluate_network
 from trackdeg.store import hotspots
 from trackdeg.testing.synthetic import write_network
 
@@ -90,7 +90,7 @@ def test_dask_task_runner_gives_the_default_ranking(prefect_api: str, tmp_path: 
         result = rank_network(str(files["profile"]), str(files["operations"]), db_url=dask_url,
                               out_dir=str(tmp_path / "out"), dask_address=cluster.scheduler_address)
     # the default runner, no cache shared: the same network
-    reference = pipeline.evaluate_network(files["profile"], files["operations"],
+    reference = evaluate_network(files["profile"], files["operations"],
                                           f"sqlite:///{tmp_path / 'ref.db'}", tmp_path / "ref", recordings=False)
     assert result.run_key == reference.run_key
     assert result.n_evaluations == reference.n_evaluations == 10

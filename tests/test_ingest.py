@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import socket
 from pathlib import Path
 
 import numpy as np
@@ -11,18 +12,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from trackdeg.io.problems import MAX_SHOWN, InputError, ProblemLog
-from trackdeg.io.readers import (
-    BALLAST_DAMPING_RATIO,
-    PROFILE_VARIABLE_MAP,
-    column_specs,
-    iter_profile,
-    load_schema,
-    read_operations,
-    read_profile,
-    row_validator,
-    schemas_dir,
-)
+import trackdeg
+from trackdeg.core.params import BALLAST_DAMPING_RATIO
+from trackdeg.errors import MAX_SHOWN, InputError
+from trackdeg.io.columns import PROFILE_VARIABLE_MAP, column_specs
+from trackdeg.io.problems import ProblemLog
+from trackdeg.io.readers import iter_profile, read_operations, read_profile
+from trackdeg.io.schemas import SCHEMA_VERSION, load_schema, row_validator, schemas_dir
 
 HEADER = "line_id,track,sleeper,chainage_m,support_stiffness_MN_per_m\n"
 OPS_HEADER = "line_id,track,traffic,speed_kmh,unsprung_mass_kg,wheel_load_kN,axles_per_day\n"
@@ -54,12 +50,81 @@ def ops_tracks(tmp_path: Path, text: str = OPS_HEADER + "A,1,ic,140,900,85,3000\
 
 
 # -- schemas -----------------------------------------------------------------------------
+class NetworkUsed(AssertionError):
+    """Raised by the socket functions while a test has switched the network off."""
+
+
+@pytest.fixture
+def no_network(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every attempt to resolve a host or open a connection raises :class:`NetworkUsed`."""
+
+    def blocked(*args: object, **kwargs: object) -> None:
+        raise NetworkUsed(f"network access while offline: {args!r}")
+
+    monkeypatch.setattr(socket, "create_connection", blocked)
+    monkeypatch.setattr(socket, "getaddrinfo", blocked)
+    monkeypatch.setattr(socket.socket, "connect", blocked)
+    monkeypatch.setattr(socket.socket, "connect_ex", blocked)
+
+
+def _refs(node: object) -> list[str]:
+    """Every ``$ref`` in a schema."""
+    if isinstance(node, dict):
+        own = [node["$ref"]] if isinstance(node.get("$ref"), str) else []
+        return own + [r for v in node.values() for r in _refs(v)]
+    if isinstance(node, list):
+        return [r for v in node for r in _refs(v)]
+    return []
+
+
+@pytest.mark.usefixtures("no_network")
 def test_schemas_are_valid_json_schema_and_load_offline() -> None:
-    assert schemas_dir().name == "schemas"
+    import jsonschema
+    import referencing
+    import referencing.exceptions
+    from referencing.jsonschema import DRAFT202012
+
+    with pytest.raises(NetworkUsed):  # the guard is on
+        socket.create_connection(("json-schema.org", 443), timeout=1)
+    paths = sorted((schemas_dir() / SCHEMA_VERSION).glob("*.schema.json"))
+    names = [p.name.removesuffix(".schema.json") for p in paths]
+    assert {"profile", "operations", "case", "mcap_run_summary", "mcap_stiffness",
+            "mcap_dissipation", "mcap_response"} <= set(names)
+    schemas = {n: load_schema(n) for n in names}
+    for path, name in zip(paths, names, strict=True):
+        assert schemas[name] == json.loads(path.read_text(encoding="utf-8"))
+        assert schemas[name]["$id"].endswith(f"{SCHEMA_VERSION}/{name}.schema.json")
+
+    def retrieve(uri: str) -> referencing.Resource:
+        raise referencing.exceptions.NoSuchResource(ref=uri)  # nothing is fetched
+
+    registry = referencing.Registry(retrieve=retrieve).with_resources(
+        (s["$id"], DRAFT202012.create_resource(s)) for s in schemas.values())
+    for name, schema in schemas.items():
+        cls = jsonschema.validators.validator_for(schema, default=None)
+        # the $schema is known locally (a library may register its own validator class for the
+        # same draft, as Prefect does once imported: the metaschema is what counts)
+        assert cls is not None, name
+        assert cls.META_SCHEMA["$id"] == jsonschema.Draft202012Validator.META_SCHEMA["$id"], name
+        cls.check_schema(schema)  # against the metaschema bundled with jsonschema
+        resolver = registry.resolver(base_uri=schema["$id"])
+        for ref in _refs(schema):
+            resolver.lookup(ref)  # raises Unresolvable for a $ref that would need the network
+        validator = cls(schema, registry=registry)
+        assert list(validator.iter_errors({})), name  # every schema requires keys
     for name in ("profile", "operations"):
         validator = row_validator(name)  # check_schema against Draft 2020-12
-        assert load_schema(name)["$id"].endswith(f"v1/{name}.schema.json")
         assert validator.schema["required"]
+
+
+def test_schemas_dir_is_inside_the_installed_package() -> None:
+    from importlib.resources import files
+
+    package = Path(trackdeg.__file__).resolve().parent
+    assert schemas_dir() == package / "io" / "schemas"
+    packaged = files("trackdeg.io.schemas") / SCHEMA_VERSION / "profile.schema.json"
+    assert packaged.is_file()
+    assert json.loads(packaged.read_text(encoding="utf-8")) == load_schema("profile")
 
 
 def test_schema_and_column_checks_agree_on_a_row() -> None:

@@ -12,16 +12,21 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import integrate
 
-from trackdeg.core.model import (
-    SolverSettings,
+from trackdeg.core.calibration import (
+    PERIOD_GROWTH,
     calibrate_section_lengths,
-    indicators,
-    receptance,
-    solve,
+    lengthened,
     solve_hotspot,
-    support_dynamic_stiffness,
+    solve_with_clean_ends,
 )
+from trackdeg.core.dynamics import support_dynamic_stiffness
+from trackdeg.core.indicators import degradation_differences, end_deviation, indicators
+from trackdeg.core.kernels import harmonic_count
 from trackdeg.core.params import NOMINAL_SUPPORT, RAIL_PROFILES, Rail, Support, Track, Wheel, hotspot_track
+from trackdeg.core.receptance import receptance
+from trackdeg.core.solution import SolverSettings
+from trackdeg.core.solver import solve
+from trackdeg.core.structured_kernel import StructuredKernel
 from trackdeg.errors import ConvergenceWarning, ParameterError
 
 RAIL = RAIL_PROFILES["54E1"]
@@ -53,8 +58,8 @@ def test_r_equal_one_is_the_one_support_model(speed_kmh: float, n1: int, n3: int
 
 
 def test_uniform_energy_matches_orientation_values() -> None:
-    """MODEL_NOTES (an independent implementation): 0.17, 2.19, 3.71, 5.91 J at 10/100/200/300
-    km/h; given there to two or three digits, hence rtol 1 %."""
+    """docs/MODEL.md, "Reference values" (an independent implementation): 0.17, 2.19, 3.71,
+    5.91 J at 10/100/200/300 km/h; given there to two or three digits, hence rtol 1 %."""
     base = Track(RAIL, 0.6, (NOMINAL_SUPPORT,))
     got = [solve(base, WHEEL, v * KMH, NH1).energy[0] for v in (10, 100, 200, 300)]
     np.testing.assert_allclose(got, [0.17, 2.19, 3.71, 5.91], rtol=0.01)
@@ -95,7 +100,7 @@ def test_low_speed_deflection_near_winkler() -> None:
     w0 = _winkler(RAIL, NOMINAL_SUPPORT, 0.6, WHEEL.static_load)
     assert r.static_deflection > 0  # downward
     assert abs(r.static_deflection / w0 - 1) < 0.10
-    # MODEL_NOTES: 1.10 mm over a support, 1.16 mm at mid-span; the mean lies between
+    # docs/MODEL.md, "Reference values": 1.10 mm over a support, 1.16 mm at mid-span; the mean lies between
     assert 1.10e-3 < r.static_deflection < 1.16e-3
 
 
@@ -140,8 +145,9 @@ def test_energy_positive_and_force_real() -> None:
 
 
 def test_defect_acts_where_it_is_not_mirrored() -> None:
-    """MODEL_NOTES: with one degraded support at N1 the disturbance sits at N1 and in the wake
-    after it; with the printed (wrong) sign of Eq. 25 it would appear mirrored at N - N1."""
+    """docs/MODEL.md, "Corrections" (Eq. 25/27): with one degraded support at N1 the
+    disturbance sits at N1 and in the wake after it; with the printed (wrong) sign of Eq. 25
+    it would appear mirrored at N - N1."""
     n1, n3 = 7, 25
     r = solve(nominal_hotspot([0.25], n1, n3), WHEEL, 300 * KMH, NH1)
     dev = np.abs(r.energy - r.uniform_energy) / r.uniform_energy
@@ -167,6 +173,50 @@ def test_indicators_definitions() -> None:
     assert (mdd, idx) == (2.5, 2)
     assert rms == pytest.approx(math.sqrt(np.mean(e**2)))
     assert rms_dd == pytest.approx(math.sqrt(np.mean(dd**2)))
+
+
+def test_degradation_differences_and_end_deviation() -> None:
+    """DD_i = E_{i+1} - E_i for i = 0..N-2, no wrap-around (Eq. 45); the §3.2 end deviation is
+    the larger of the two ends' relative deviations from E_u."""
+    e = np.array([2.0, 2.5, 1.0, 2.2])
+    np.testing.assert_allclose(degradation_differences(e), [0.5, -1.5, 1.2])
+    assert degradation_differences(np.array([3.0])).shape == (0,)
+    assert end_deviation(e, 2.0) == pytest.approx(0.1)  # |2.2/2 - 1| beats |2/2 - 1| = 0
+    assert end_deviation(np.array([1.0, 5.0, 2.0]), 2.0) == pytest.approx(0.5)  # the first end
+
+
+def test_lengthened_rounds_up_on_the_chosen_sides() -> None:
+    assert PERIOD_GROWTH == 1.5
+    assert lengthened(5, 15) == (8, 23)  # ceil(7.5), ceil(22.5)
+    assert lengthened(5, 15, upstream=False) == (5, 23)
+    assert lengthened(5, 15, downstream=False) == (8, 15)
+    assert lengthened(4, 10, factor=2.0) == (8, 20)
+
+
+def test_solve_with_clean_ends_lengthens_a_short_period() -> None:
+    """§3.2: a period too short at 300 km/h is lengthened until its ends are clean; with no
+    extension allowed the short period comes back, flagged (warning and converged=False)."""
+
+    def build(n1: int, n3: int) -> Track:
+        return nominal_hotspot([0.25], n1, n3)
+
+    speed = 300 * KMH
+    result, n1, n3 = solve_with_clean_ends(build, 3, 4, WHEEL, speed, NH1, tolerance=0.005, max_extensions=6)
+    assert n3 > 4
+    assert n1 >= 3
+    assert (result.settings["n1"], result.settings["n3"]) == (n1, n3)
+    assert end_deviation(result.energy, result.uniform_energy) <= 0.005
+    assert result.converged
+    # only the wake side grows when upstream=False (N1 = 7 is long enough upstream)
+    wake, m1, m3 = solve_with_clean_ends(build, 7, 4, WHEEL, speed, NH1, tolerance=0.005, max_extensions=6,
+                                         upstream=False)
+    assert m1 == 7
+    assert m3 > 4
+    assert end_deviation(wake.energy, wake.uniform_energy) <= 0.005
+    with pytest.warns(ConvergenceWarning, match="too short"):
+        short, k1, k3 = solve_with_clean_ends(build, 3, 4, WHEEL, speed, NH1, tolerance=0.005, max_extensions=0)
+    assert (k1, k3) == (3, 4)
+    assert not short.converged
 
 
 def test_result_indicators_consistent() -> None:
@@ -227,11 +277,9 @@ CASES = {
 
 def test_structured_cases_cover_every_kernel_path() -> None:
     """Each CASES entry takes the structured path its comment says (guards the list above)."""
-    from trackdeg.core.model import _StructuredKernel, harmonic_count
-
     def paths(track: Track) -> tuple[bool, bool, bool, int]:
-        k = _StructuredKernel(track, harmonic_count(track.n_supports, 1), 100 * KMH)
-        return k._full_classes, k._class_space, k._core_by_dft, k.diff.size
+        k = StructuredKernel(track, harmonic_count(track.n_supports, 1), 100 * KMH)
+        return k.full_classes, k.class_space, k.core_by_dft, k.diff.size
 
     assert paths(CASES["multi"]())[1:] == (False, False, 3)  # low-rank integral
     assert paths(CASES["even"]()) == (False, False, False, 1)
@@ -239,21 +287,21 @@ def test_structured_cases_cover_every_kernel_path() -> None:
     assert paths(CASES["wide"]()) == (True, False, True, 18)
     assert paths(CASES["measured"]())[1:] == (True, True, 13)
     assert paths(CASES["measured_even"]())[0:2] == (False, True)
-    assert _StructuredKernel.LOW_RANK_MAX < 12  # "many" takes the class-pair integral
+    assert StructuredKernel.LOW_RANK_MAX < 12  # "many" takes the class-pair integral
 
 
 def test_dense_and_structured_agree_full_size() -> None:
     """The paper's period (N = 33) with two sleeper harmonics (Nt = 82, 165 x 165 dense)."""
     track = nominal_hotspot([0.25])
     s = dict(harmonics=2, histories=False)
-    a = solve(track, WHEEL, 200 * KMH, SolverSettings(**s), _with_uniform=False)
-    b = solve(track, WHEEL, 200 * KMH, SolverSettings(method="dense", **s), _with_uniform=False)
+    a = solve(track, WHEEL, 200 * KMH, SolverSettings(**s), with_uniform=False)
+    b = solve(track, WHEEL, 200 * KMH, SolverSettings(method="dense", **s), with_uniform=False)
     np.testing.assert_allclose(a.energy, b.energy, rtol=1e-8)
 
 
 def test_fully_hanging_sleeper() -> None:
     """r = 0: no ballast contact (k_b = c_b = 0): its damper dissipates nothing, and the
-    support after it takes the load (MODEL_NOTES' trend continued)."""
+    support after it takes the load (docs/MODEL.md, "Reference values")."""
     r = solve(nominal_hotspot([0.0], 7, 45), WHEEL, 300 * KMH, NH1)
     assert r.energy[7] == 0.0
     assert r.energy[8] > 5 * r.uniform_energy
@@ -264,8 +312,8 @@ def test_fully_hanging_sleeper() -> None:
 @pytest.mark.parametrize("speed_kmh", [30.0, 140.0, 300.0])
 def test_dense_and_structured_agree(name: str, speed_kmh: float) -> None:
     track = CASES[name]()
-    a = solve(track, WHEEL, speed_kmh * KMH, SolverSettings(harmonics=1, method="structured"), _with_uniform=False)
-    b = solve(track, WHEEL, speed_kmh * KMH, SolverSettings(harmonics=1, method="dense"), _with_uniform=False)
+    a = solve(track, WHEEL, speed_kmh * KMH, SolverSettings(harmonics=1, method="structured"), with_uniform=False)
+    b = solve(track, WHEEL, speed_kmh * KMH, SolverSettings(harmonics=1, method="dense"), with_uniform=False)
     np.testing.assert_allclose(a.energy, b.energy, rtol=1e-8)
     # both methods watch the same diag(Theta), so they refine the same frequency panels and
     # agree to rounding (measured: E_i 2.4e-13, force harmonics 3.6e-11 N at worst)
@@ -281,8 +329,8 @@ def test_one_sleeper_harmonic_within_half_a_percent(speed_kmh: float) -> None:
     """nh = 1 (Nt = 49 for N = 33) puts every E_i within 0.5 % of nh = 8: the basis of the
     pipeline's default. (Measured: 0.37 % at 100 km/h, 0.27 % at 300 km/h.)"""
     track = nominal_hotspot([0.25])
-    coarse = solve(track, WHEEL, speed_kmh * KMH, NH1, _with_uniform=False).energy
-    fine = solve(track, WHEEL, speed_kmh * KMH, SolverSettings(harmonics=8), _with_uniform=False).energy
+    coarse = solve(track, WHEEL, speed_kmh * KMH, NH1, with_uniform=False).energy
+    fine = solve(track, WHEEL, speed_kmh * KMH, SolverSettings(harmonics=8), with_uniform=False).energy
     assert np.max(np.abs(coarse - fine) / fine) < 0.005
 
 
@@ -292,7 +340,7 @@ def test_automatic_harmonics_meet_the_tolerance(speed_kmh: float) -> None:
     fine (nh = 8) solution; its estimate is not below the true error."""
     track = nominal_hotspot([0.25], 7, 35)
     r = solve(track, WHEEL, speed_kmh * KMH, SolverSettings())
-    fine = solve(track, WHEEL, speed_kmh * KMH, SolverSettings(harmonics=8), _with_uniform=False).energy
+    fine = solve(track, WHEEL, speed_kmh * KMH, SolverSettings(harmonics=8), with_uniform=False).energy
     true_error = np.max(np.abs(r.energy - fine) / fine)
     assert r.converged
     assert r.settings["truncation_error"] is not None
@@ -323,7 +371,7 @@ def test_calibrated_lengths_meet_the_end_criterion() -> None:
 
 
 def test_receptance_peaks_uniform_track() -> None:
-    """MODEL_NOTES: full-track resonance ~75 Hz, rail-on-pad ~415 Hz, pinned-pinned ~945 Hz at
+    """docs/MODEL.md, "Reference values": full-track resonance ~75 Hz, rail-on-pad ~415 Hz, pinned-pinned ~945 Hz at
     mid-span (Timoshenko); the static limit equals the static deflection per unit load."""
     base = Track(RAIL, 0.6, (NOMINAL_SUPPORT,))
     f = np.geomspace(5, 2500, 240)

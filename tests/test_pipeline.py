@@ -1,6 +1,7 @@
-"""The pipeline without an orchestrator (:mod:`trackdeg.pipeline.steps`): ranking, store and
-recordings agree, caching keys are content keys, failures leave store and output alone, and a
-Dask cluster gives the same ranking as local processes."""
+"""The pipeline without Prefect (:func:`trackdeg.pipeline.orchestrator.evaluate_network` and the
+steps of :mod:`trackdeg.pipeline.steps`): ranking, store and recordings agree, DD is Eq. (45),
+caching keys are content keys, failures leave store and output alone, and a Dask cluster gives
+the same ranking as local processes (:mod:`trackdeg.pipeline.executors`)."""
 
 from __future__ import annotations
 
@@ -14,7 +15,10 @@ import pytest
 from typer.testing import CliRunner
 
 from trackdeg.cli.app import app
-from trackdeg.pipeline import steps as pipeline
+from trackdeg.core import solve
+from trackdeg.errors import ParameterError
+from trackdeg.network.evaluation import Evaluation
+from trackdeg.pipeline import executors, orchestrator, steps
 from trackdeg.store import hotspots, runs
 from trackdeg.testing.synthetic import write_network
 
@@ -32,7 +36,7 @@ def local_run(network: dict[str, Path], tmp_path_factory: pytest.TempPathFactory
     """One uninterrupted run into a fresh SQLite store (reference for the other tests)."""
     base = tmp_path_factory.mktemp("local")
     url = f"sqlite:///{base / 'store.db'}"
-    result = pipeline.evaluate_network(network["profile"], network["operations"], url, base / "out", jobs=1)
+    result = orchestrator.evaluate_network(network["profile"], network["operations"], url, base / "out", jobs=1)
     return url, base / "out", result
 
 
@@ -45,8 +49,8 @@ def ranking_of(url: str) -> list[tuple[str, int, float]]:
 def test_every_section_and_class_is_evaluated_and_ranked(network: dict[str, Path],
                                                          local_run: tuple[str, Path, object]) -> None:
     url, _, result = local_run
-    mapped = pipeline.load_and_map(network["profile"], network["operations"])
-    jobs = pipeline.evaluation_jobs(mapped)
+    mapped = steps.load_and_map(network["profile"], network["operations"])
+    jobs = steps.evaluation_jobs(mapped)
     assert result.n_evaluations == len(jobs) == 10
     assert result.n_sections == len(mapped.sections) == 4
     frame = hotspots(url)
@@ -93,10 +97,10 @@ def test_recordings_are_written_and_match_the_store(local_run: tuple[str, Path, 
 
 
 def test_evaluate_section_is_pure_and_picklable(network: dict[str, Path]) -> None:
-    mapped = pipeline.load_and_map(network["profile"], network["operations"])
-    section, traffic = pipeline.evaluation_jobs(mapped)[0]
-    a = pipeline.evaluate_section(section, traffic)
-    b = pickle.loads(pickle.dumps(pipeline.evaluate_section(*pickle.loads(pickle.dumps((section, traffic))))))
+    mapped = steps.load_and_map(network["profile"], network["operations"])
+    section, traffic = steps.evaluation_jobs(mapped)[0]
+    a = steps.evaluate_section(section, traffic)
+    b = pickle.loads(pickle.dumps(steps.evaluate_section(*pickle.loads(pickle.dumps((section, traffic))))))
     assert replace(a, solve_s=0.0) == replace(b, solve_s=0.0)
     assert replace(a, solve_s=0.0) != replace(b, solve_s=0.0, energy_J=2 * a.energy_J)
     # compact, read-only arrays, also after a trip through pickle (worker processes, the cache)
@@ -106,22 +110,65 @@ def test_evaluate_section_is_pure_and_picklable(network: dict[str, Path]) -> Non
         assert not out.rail_displacement_m.flags.writeable
         assert not out.energy_J.flags.writeable
     n = section.track.n_supports
-    assert len(a.energy_J) == len(a.dd_J) == len(a.sleepers) == len(a.chainage_m) == n
-    # DD_i = E_{i+1} - E_i (Eq. 45), the last one to the next period's first support (E_N = E_0)
-    np.testing.assert_allclose(np.roll(a.energy_J, -1) - np.asarray(a.energy_J), a.dd_J, rtol=0, atol=1e-15)
-    assert a.mdd_J == pytest.approx(np.max(np.abs(np.diff(a.energy_J))), rel=1e-12)
+    assert len(a.energy_J) == len(a.sleepers) == len(a.chainage_m) == n
+    # DD_i = E_{i+1} - E_i (Eq. 45) over the N - 1 neighbouring pairs of the period (no wrap-around):
+    # the DD of the solver's own result of the same solve, and the MDD is its largest magnitude
+    own = solve(section.track, traffic.wheel, traffic.speed, steps.PIPELINE_SOLVER_SETTINGS)
+    assert a.dd_J.shape == own.dd.shape == (n - 1,)
+    np.testing.assert_allclose(a.dd_J, own.dd, rtol=1e-12, atol=0)
+    assert a.mdd_J == pytest.approx(abs(a.dd_J[a.mdd_index]), rel=1e-12)
+    assert a.mdd_J == pytest.approx(np.max(np.abs(a.dd_J)), rel=1e-12)
+    assert (a.mdd_sleeper, a.mdd_chainage_m) == (a.sleepers[a.mdd_index], a.chainage_m[a.mdd_index])
     # the degraded supports sit at their own sleeper numbers
     h = section.hotspot
     degraded = [a.sleepers[i] for i in section.track.degraded]
     assert sorted(degraded) == list(range(h.first_sleeper, h.last_sleeper + 1))
 
 
+def test_dd_is_the_difference_to_the_next_support_on_a_known_profile() -> None:
+    """Eq. (45) on a hand-made energy profile: DD_i = E_{i+1} - E_i, N - 1 values, no wrap-around."""
+    energy = [1.0, 3.0, 2.5, 7.0, 6.0]
+    e = Evaluation(section_key="L/1/up/10-12", line_id="L", track="1", direction="up", first_sleeper=10,
+                   last_sleeper=12, traffic="ic", speed_kmh=100.0, unsprung_mass_kg=900.0, wheel_load_kN=100.0,
+                   axles_per_day=50.0, rms_J=1.0, mdd_J=4.5, mdd_index=2, rms_dd_J=1.0, dd_degraded_J=0.0,
+                   uniform_energy_J=1.0, converged=True, error_estimate=float("nan"),
+                   sleepers=[8, 9, 10, 11, 12], chainage_m=[4.8, 5.4, 6.0, 6.6, 7.2], energy_J=energy,
+                   contact_force_time_s=[], contact_force_N=[], history_time_s=[], rail_displacement_m=[],
+                   sleeper_displacement_m=[], degraded_index=2)
+    assert e.dd_J.tolist() == [2.0, -0.5, 4.5, -1.0]
+    assert (e.mdd_sleeper, e.mdd_chainage_m) == (10, 6.0)
+    assert e.achieved_tolerance == 0.0  # a non-finite error estimate is stored as 0
+    with pytest.raises(ParameterError, match="differ in length"):
+        replace(e, sleepers=[8, 9, 10, 11])
+
+
+def test_stored_dd_profile_and_mdd_location_follow_eq45(network: dict[str, Path],
+                                                       local_run: tuple[str, Path, object]) -> None:
+    """The store's per-support profile of every evaluation: DD_i = E_{i+1} - E_i of its own E_i
+    (N - 1 values), and the MDD sits at the largest |DD_i|, with that support's sleeper and chainage."""
+    from trackdeg.store import evaluations
+
+    url, _, _ = local_run
+    stored = evaluations(url, with_profiles=True)
+    assert len(stored) == 10
+    for _, row in stored.iterrows():
+        energy, dd = np.asarray(row["energy_J"], dtype=float), np.asarray(row["dd_J"], dtype=float)
+        assert len(dd) == len(energy) - 1 == len(row["sleeper"]) - 1
+        for i in range(len(dd)):
+            assert dd[i] == pytest.approx(energy[i + 1] - energy[i], rel=1e-12, abs=1e-15)
+        i = int(np.argmax(np.abs(dd)))
+        assert row["mdd_index"] == i
+        assert row["mdd_J"] == pytest.approx(abs(dd[i]), rel=1e-12)
+        assert row["mdd_sleeper"] == row["sleeper"][i]
+        assert row["mdd_chainage_m"] == pytest.approx(row["profile_chainage_m"][i], abs=1e-9)
+
+
 def test_profiles_collected_in_the_mapping_pass_equal_a_pass_of_their_own(network: dict[str, Path]) -> None:
-    mapped = pipeline.load_and_map(network["profile"], network["operations"])
-    alone = pipeline.track_profiles(network["profile"], mapped.network.operations)
+    mapped = steps.load_and_map(network["profile"], network["operations"])
+    alone = steps.track_profiles(network["profile"], mapped.network.operations)
     assert mapped.profiles == alone
     # with a mapper: a first pass with placeholder lengths collects the calibration keys
-    assert pipeline.load_and_map(network["profile"], network["operations"], mapper=map).profiles == alone
+    assert steps.load_and_map(network["profile"], network["operations"], mapper=map).profiles == alone
     assert set(alone) == {(s.line_id, s.track) for s in mapped.network.summaries}
     assert all(len(p.sleeper) == len(p.r) > 0 for p in alone.values())
 
@@ -131,26 +178,27 @@ def test_one_pass_mapping_gives_the_sections_of_a_second_pass(network: dict[str,
     second full pass over the files (as before) with the same calibrations gives the same ones."""
     from trackdeg.pipeline.mapping import map_network
 
-    one = pipeline.load_and_map(network["profile"], network["operations"], mapper=map)
+    one = steps.load_and_map(network["profile"], network["operations"], mapper=map)
     two = map_network(network["profile"], network["operations"])  # the calibrations are cached now
     assert len(one.sections) == len(two.sections) > 0
-    _, traffic = pipeline.evaluation_jobs(one)[0]
+    _, traffic = steps.evaluation_jobs(one)[0]
     for a, b in zip(one.sections, two.sections, strict=True):
         assert (a.key, a.direction, a.n1, a.n3) == (b.key, b.direction, b.n1, b.n3)
-        assert pipeline.evaluation_cache_key(a, traffic) == pipeline.evaluation_cache_key(b, traffic)
+        assert steps.evaluation_cache_key(a, traffic) == steps.evaluation_cache_key(b, traffic)
     assert {(s.n1, s.n3) for s in one.sections} != {(2, 3)}  # not the first pass's placeholder lengths
     assert one.network.summaries == two.summaries
     assert one.network.warnings == two.warnings
 
 
 def test_dask_batch_size_balances_and_bounds() -> None:
-    assert pipeline.dask_batch_size(10, 2) == pipeline.DASK_BATCH_SIZE  # small runs: the floor
-    assert pipeline.dask_batch_size(965, 2) == 31  # 32 tasks, 16 per worker
-    assert pipeline.dask_batch_size(965, 1) == 61
-    assert pipeline.dask_batch_size(100_000, 2) == pipeline.DASK_MAX_BATCH_SIZE
-    per_worker, floor, ceiling = pipeline.DASK_TASKS_PER_WORKER, pipeline.DASK_BATCH_SIZE, pipeline.DASK_MAX_BATCH_SIZE
+    assert executors.dask_batch_size(10, 2) == executors.DASK_BATCH_SIZE  # small runs: the floor
+    assert executors.dask_batch_size(965, 2) == 31  # 32 tasks, 16 per worker
+    assert executors.dask_batch_size(965, 1) == 61
+    assert executors.dask_batch_size(100_000, 2) == executors.DASK_MAX_BATCH_SIZE
+    per_worker = executors.DASK_TASKS_PER_WORKER
+    floor, ceiling = executors.DASK_BATCH_SIZE, executors.DASK_MAX_BATCH_SIZE
     for n, w in [(965, 2), (9432, 4), (50, 8), (1, 1), (3000, 3)]:
-        b = pipeline.dask_batch_size(n, w)
+        b = executors.dask_batch_size(n, w)
         assert floor <= b <= ceiling
         assert -(-n // b) <= per_worker * w or b == ceiling  # at most 16 tasks per worker...
         assert b == floor or -(-n // (b - 1)) > per_worker * w  # ...with the smallest batches that give it
@@ -162,11 +210,11 @@ def test_dask_mapper_keeps_the_order_over_uneven_batches() -> None:
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cluster, \
             Client(cluster) as client:
         items = [(i, -i) for i in range(11)]
-        assert pipeline.dask_mapper(client, batch_size=3)(sum, items) == [0] * 11
-        assert pipeline.dask_mapper(client, batch_size=4)(abs, range(-5, 6)) == [abs(i) for i in range(-5, 6)]
-        assert pipeline.dask_mapper(client)(abs, []) == []
+        assert executors.dask_mapper(client, batch_size=3)(sum, items) == [0] * 11
+        assert executors.dask_mapper(client, batch_size=4)(abs, range(-5, 6)) == [abs(i) for i in range(-5, 6)]
+        assert executors.dask_mapper(client)(abs, []) == []
     with pytest.raises(ValueError, match="batch_size"):
-        pipeline.dask_mapper("tcp://127.0.0.1:1", batch_size=0)
+        executors.dask_mapper("tcp://127.0.0.1:1", batch_size=0)
 
 
 def test_mcap_falls_back_to_this_process_when_the_cluster_fails(network: dict[str, Path], tmp_path: Path,
@@ -176,15 +224,15 @@ def test_mcap_falls_back_to_this_process_when_the_cluster_fails(network: dict[st
     from trackdeg.io.recordings import read_mcap
 
     url = f"sqlite:///{tmp_path / 'store.db'}"
-    reference = pipeline.evaluate_network(network["profile"], network["operations"], url, tmp_path / "ref")
+    reference = orchestrator.evaluate_network(network["profile"], network["operations"], url, tmp_path / "ref")
 
-    def broken(records: object) -> bytes:
+    def broken(*records: object) -> bytes:
         raise OSError("worker lost")
 
-    monkeypatch.setattr(pipeline, "_mcap_bytes", broken)  # in-process workers run the patched function
+    monkeypatch.setattr(steps, "mcap_bytes", broken)  # in-process workers run the patched function
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster, \
             Client(cluster) as client, pytest.warns(RuntimeWarning, match="worker lost"):
-        again = pipeline.evaluate_network(network["profile"], network["operations"], url, tmp_path / "out",
+        again = orchestrator.evaluate_network(network["profile"], network["operations"], url, tmp_path / "out",
                                           dask_address=client)
     assert not again.created  # the same run, found in the store
     got, want = read_mcap(again.recordings.mcap), read_mcap(reference.recordings.mcap)
@@ -196,39 +244,39 @@ def test_mcap_falls_back_to_this_process_when_the_cluster_fails(network: dict[st
 
 
 def test_cache_key_is_a_content_key(network: dict[str, Path]) -> None:
-    mapped = pipeline.load_and_map(network["profile"], network["operations"])
-    jobs = pipeline.evaluation_jobs(mapped)
-    keys = [pipeline.evaluation_cache_key(s, t) for s, t in jobs]
+    mapped = steps.load_and_map(network["profile"], network["operations"])
+    jobs = steps.evaluation_jobs(mapped)
+    keys = [steps.evaluation_cache_key(s, t) for s, t in jobs]
     assert len(set(keys)) == len(keys)
-    again = pipeline.load_and_map(network["profile"], network["operations"])
-    assert keys == [pipeline.evaluation_cache_key(s, t) for s, t in pipeline.evaluation_jobs(again)]
+    again = steps.load_and_map(network["profile"], network["operations"])
+    assert keys == [steps.evaluation_cache_key(s, t) for s, t in steps.evaluation_jobs(again)]
     s, t = jobs[0]
-    assert pipeline.evaluation_cache_key(s, replace(t, speed=t.speed * 1.01)) != keys[0]
-    assert pipeline.evaluation_cache_key(s, t, replace(pipeline.PIPELINE_SOLVER_SETTINGS, harmonics=2)) != keys[0]
+    assert steps.evaluation_cache_key(s, replace(t, speed=t.speed * 1.01)) != keys[0]
+    assert steps.evaluation_cache_key(s, t, replace(steps.PIPELINE_SOLVER_SETTINGS, harmonics=2)) != keys[0]
 
 
 def test_bad_input_leaves_store_and_output_untouched(network: dict[str, Path], tmp_path: Path) -> None:
-    from trackdeg.io.problems import InputError
+    from trackdeg.errors import InputError
 
     url = f"sqlite:///{tmp_path / 'store.db'}"
-    pipeline.evaluate_network(network["profile"], network["operations"], url, tmp_path / "out", recordings=False)
+    orchestrator.evaluate_network(network["profile"], network["operations"], url, tmp_path / "out", recordings=False)
     bad = tmp_path / "bad.csv"
     lines = Path(network["profile"]).read_text().splitlines()
     bad.write_text("\n".join([*lines[:50], "L001,1,notanumber,1.0,-3", *lines[50:]]) + "\n")
     before = (tmp_path / "store.db").read_bytes()
     with pytest.raises(InputError, match="row 51"):
-        pipeline.evaluate_network(bad, network["operations"], url, tmp_path / "out")
+        orchestrator.evaluate_network(bad, network["operations"], url, tmp_path / "out")
     assert (tmp_path / "store.db").read_bytes() == before
     assert not (tmp_path / "out").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.csv", "store.db"]
 
 
 def test_a_failing_store_write_leaves_no_recordings(network: dict[str, Path], tmp_path: Path) -> None:
-    from trackdeg.store.errors import StoreError
+    from trackdeg.errors import StoreError
 
     unwritable = "sqlite:///" + str(tmp_path / "no" / "such" / "folder.db")
     with pytest.raises(StoreError):
-        pipeline.evaluate_network(network["profile"], network["operations"], unwritable, tmp_path / "out")
+        orchestrator.evaluate_network(network["profile"], network["operations"], unwritable, tmp_path / "out")
     assert sorted(p.name for p in tmp_path.iterdir()) == []
 
 
@@ -246,7 +294,7 @@ def test_dask_cluster_gives_the_same_ranking(network: dict[str, Path], local_run
     dask_url = f"sqlite:///{tmp_path / 'dask.db'}"
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
             Client(cluster) as client, get_task_stream(client) as tasks:
-        result = pipeline.evaluate_network(network["profile"], network["operations"], dask_url, tmp_path / "out",
+        result = orchestrator.evaluate_network(network["profile"], network["operations"], dask_url, tmp_path / "out",
                                            dask_address=client)
         assert len(client.scheduler_info()["workers"]) == 2
     ran = {key_split(t["key"]) for t in tasks.data}  # (the calibrations are cached here already)
@@ -265,11 +313,11 @@ def test_too_short_section_is_lengthened_for_its_class(network: dict[str, Path])
     """Sections mapped with N1 = 2, N3 = 3 are far too short at speed (§3.2); the evaluation
     lengthens them for the class it solves, and the outcome is converged with its own, longer
     sleeper list."""
-    mapped = pipeline.load_and_map(network["profile"], network["operations"], n1=2, n3=3)
-    jobs = pipeline.evaluation_jobs(mapped)
+    mapped = steps.load_and_map(network["profile"], network["operations"], n1=2, n3=3)
+    jobs = steps.evaluation_jobs(mapped)
     section, traffic = max(jobs, key=lambda j: j[1].speed)
     short = section.track.n_supports
-    out = pipeline.evaluate_section(section, traffic)
+    out = steps.evaluate_section(section, traffic)
     assert out.converged
     assert len(out.sleepers) > short
     degraded = [out.sleepers[i] for i in range(len(out.sleepers))
@@ -279,13 +327,13 @@ def test_too_short_section_is_lengthened_for_its_class(network: dict[str, Path])
 
 def test_local_pool_is_released_and_restarts() -> None:
     """The flow hands its worker processes back after the solves; the next run gets a new pool."""
-    mapper = pipeline.local_mapper(2)
+    mapper = executors.local_mapper(2)
     assert mapper(abs, [-1, -2, -3]) == [1, 2, 3]
-    pool = pipeline._POOL
+    pool = executors.current_local_pool()
     assert pool is not None
-    pipeline.release_local_pool()
-    assert pipeline._POOL is None
+    executors.release_local_pool()
+    assert executors.current_local_pool() is None
     assert mapper(abs, [-4, -5]) == [4, 5]
-    assert pipeline._POOL is not None
-    assert pipeline._POOL is not pool
-    pipeline.release_local_pool()
+    assert executors.current_local_pool() is not None
+    assert executors.current_local_pool() is not pool
+    executors.release_local_pool()

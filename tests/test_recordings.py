@@ -8,6 +8,7 @@ exactly (float64 components); Rerun durations to 1 ns (the ``time`` timeline is 
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 from datetime import UTC, datetime, timedelta, timezone
 from pathlib import Path
@@ -19,64 +20,81 @@ import pytest
 from typer.testing import CliRunner
 
 from trackdeg.cli.app import app
-from trackdeg.core.model import SolverSettings, solve
-from trackdeg.core.params import NOMINAL_SUPPORT, RAIL_PROFILES, Wheel, hotspot_track
+from trackdeg.core import SolverSettings, solve
+from trackdeg.core.params import NOMINAL_SLEEPER_SPACING, NOMINAL_SUPPORT, RAIL_PROFILES, Wheel, hotspot_track
 from trackdeg.io import recordings as rec
-from trackdeg.io.readers import load_schema
 from trackdeg.io.recordings import (
-    EvaluationRecord,
     RecordingError,
     RunSummary,
     TrackRecord,
+    check_evaluations,
     read_mcap,
     read_mcap_log_times,
     read_rrd,
+    rerun_arrow,
     safe_name,
     write_mcap,
     write_rrd,
 )
+from trackdeg.io.recordings import rerun as rerun_writer
+from trackdeg.io.schemas import load_schema, schemas_dir
+from trackdeg.network.evaluation import Evaluation
+from trackdeg.units import N_PER_KN, kmh_to_m_per_s
 
 runner = CliRunner()
 
 N1, N3 = 7, 25  # nominal supports before / after the degraded one (the solver's section layout)
-SPACING_M = 0.6
+SPACING_M = NOMINAL_SLEEPER_SPACING
 HOSTILE = "../../etc"
 
 
-def _evaluation(hotspot_id: int, line_id: str, first_sleeper: int, speed_kmh: float, traffic: str) -> EvaluationRecord:
+def _key(line_id: str, first_sleeper: int) -> str:
+    """A section key as :attr:`trackdeg.network.sections.Section.key` builds it."""
+    return f"{line_id}/1/{first_sleeper}-{first_sleeper}/up"
+
+
+#: Section key -> store hotspot id of the fixture's two hotspots.
+HOTSPOT_IDS = {_key("L1", 120): 11, _key(HOSTILE, 60): 12}
+
+
+def _evaluation(line_id: str, first_sleeper: int, speed_kmh: float, traffic: str) -> Evaluation:
     wheel = Wheel()
     r = solve(
         hotspot_track(RAIL_PROFILES["54E1"], NOMINAL_SUPPORT, [0.25], N1, N3),
         wheel,
-        speed_kmh / 3.6,  # km/h -> m/s
+        kmh_to_m_per_s(speed_kmh),
         SolverSettings(harmonics=1),
     )
     sleepers = np.arange(first_sleeper - N1, first_sleeper - N1 + len(r.energy))
-    return EvaluationRecord(
-        hotspot_id=hotspot_id,
+    return Evaluation(
+        section_key=_key(line_id, first_sleeper),
         line_id=line_id,
         track="1",
         direction="up",
+        first_sleeper=first_sleeper,
+        last_sleeper=first_sleeper,
         traffic=traffic,
         speed_kmh=speed_kmh,
         unsprung_mass_kg=wheel.unsprung_mass,
-        wheel_load_kN=wheel.static_load / 1e3,  # N -> kN
-        first_sleeper=first_sleeper,
-        last_sleeper=first_sleeper,
-        sleepers=sleepers,
-        chainage_m=1000.0 + sleepers * SPACING_M,
-        energy_J=r.energy,
-        dd_J=r.dd,
+        wheel_load_kN=wheel.static_load / N_PER_KN,
+        axles_per_day=100.0,
         rms_J=r.rms,
         mdd_J=r.mdd,
         mdd_index=r.mdd_index,
         rms_dd_J=r.rms_dd,
+        dd_degraded_J=r.dd_degraded,
+        uniform_energy_J=r.uniform_energy,
         converged=r.converged,
-        contact_time_s=r.contact_force_time,
+        error_estimate=r.error_estimate,
+        sleepers=sleepers,
+        chainage_m=1000.0 + sleepers * SPACING_M,
+        energy_J=r.energy,
+        contact_force_time_s=r.contact_force_time,
         contact_force_N=r.contact_force,
         history_time_s=r.history_time,
         rail_displacement_m=r.rail_displacement[N1],
         sleeper_displacement_m=r.sleeper_displacement[N1],
+        degraded_index=N1,
     )
 
 
@@ -92,9 +110,9 @@ def _track(line_id: str, n: int, seed: int) -> TrackRecord:
 def run(tmp_path_factory: pytest.TempPathFactory) -> dict:
     tracks = [_track("L1", 300, 1), _track(HOSTILE, 200, 2), _track("A/B", 50, 3), _track("A B", 50, 4)]
     evaluations = [
-        _evaluation(11, "L1", 120, 200.0, "passenger"),
-        _evaluation(11, "L1", 120, 300.0, "passenger"),
-        _evaluation(12, HOSTILE, 60, 160.0, "freight"),
+        _evaluation("L1", 120, 200.0, "passenger"),
+        _evaluation("L1", 120, 300.0, "passenger"),
+        _evaluation(HOSTILE, 60, 160.0, "freight"),
     ]
     summary = RunSummary(
         run_id=7,
@@ -113,10 +131,24 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict:
     )
     out = tmp_path_factory.mktemp("recordings")
     mcap_path, rrd_path = rec.recording_paths(out, summary.run_id)
-    write_mcap(mcap_path, summary, tracks, evaluations)
-    write_rrd(rrd_path, summary, tracks, evaluations)
+    write_mcap(mcap_path, summary, tracks, evaluations, HOTSPOT_IDS)
+    write_rrd(rrd_path, summary, tracks, evaluations, HOTSPOT_IDS)
     return {"summary": summary, "tracks": tracks, "evaluations": evaluations, "mcap": mcap_path, "rrd": rrd_path,
-            "out": out}  # fmt: skip
+            "out": out, "ids": HOTSPOT_IDS}  # fmt: skip
+
+
+@pytest.fixture
+def no_network(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every way of opening a network connection raises (the test runs offline)."""
+    import socket
+
+    def refuse(*args: object, **kwargs: object) -> None:
+        raise OSError("network access in an offline test")
+
+    monkeypatch.setattr(socket.socket, "connect", refuse)
+    monkeypatch.setattr(socket.socket, "connect_ex", refuse)
+    monkeypatch.setattr(socket, "create_connection", refuse)
+    monkeypatch.setattr(socket, "getaddrinfo", refuse)
 
 
 # --------------------------------------------------------------------------------------
@@ -155,14 +187,21 @@ def test_recording_paths() -> None:
 # --------------------------------------------------------------------------------------
 # Records
 # --------------------------------------------------------------------------------------
-def test_records_reject_inconsistent_input(run: dict) -> None:
+def test_records_reject_inconsistent_input(tmp_path: Path, run: dict) -> None:
     e = run["evaluations"][0]
-    with pytest.raises(RecordingError, match="dd_J"):
-        replace(e, dd_J=e.dd_J[:-1])
-    with pytest.raises(RecordingError, match="differ in length"):
-        replace(e, chainage_m=e.chainage_m[:-1])
+    ids = run["ids"]
     with pytest.raises(RecordingError, match="mdd_index"):
-        replace(e, mdd_index=len(e.dd_J))
+        check_evaluations([replace(e, mdd_index=len(e.dd_J))], ids)  # DD has N-1 values
+    with pytest.raises(RecordingError, match="at least 2 supports"):
+        check_evaluations([replace(e, sleepers=e.sleepers[:1], chainage_m=e.chainage_m[:1], energy_J=e.energy_J[:1],
+                                   mdd_index=0, degraded_index=0)], ids)  # fmt: skip
+    with pytest.raises(RecordingError, match="speed_kmh"):
+        check_evaluations([replace(e, speed_kmh=0.0)], ids)
+    with pytest.raises(RecordingError, match="no hotspot id"):
+        write_mcap(tmp_path / "x.mcap", run["summary"], [], [e], {})
+    with pytest.raises(RecordingError, match="no hotspot id"):
+        write_rrd(tmp_path / "x.rrd", run["summary"], [], [e], {})
+    assert list(tmp_path.iterdir()) == []  # nothing written, not even a partial file
     with pytest.raises(RecordingError, match="differ in length"):
         TrackRecord("L", "1", [1, 2], [0.0, 0.6], [50.0], [50.0, 50.0], [1.0, 1.0])
     with pytest.raises(RecordingError, match="timezone-aware"):
@@ -180,11 +219,33 @@ def test_summary_converts_to_utc() -> None:
 # --------------------------------------------------------------------------------------
 # MCAP
 # --------------------------------------------------------------------------------------
-def test_mcap_schemas_load_offline_and_are_valid() -> None:
+def test_offline_guard_refuses_connections(no_network: None) -> None:
+    import socket
+    import urllib.request
+
+    with pytest.raises(OSError, match="offline"):
+        socket.create_connection(("127.0.0.1", 9))
+    with socket.socket() as sock, pytest.raises(OSError, match="offline"):
+        sock.connect(("127.0.0.1", 9))
+    with pytest.raises(OSError):
+        urllib.request.urlopen("https://json-schema.org/draft/2020-12/schema", timeout=1)
+
+
+def test_mcap_schemas_load_offline_and_are_valid(no_network: None, tmp_path: Path, run: dict) -> None:
+    """With every network connection refused: the schemas load from the package, are valid
+    Draft 2020-12 schemas without remote references, and a file written now validates."""
     for name in rec.SCHEMA_NAMES.values():
         schema = load_schema(name)
+        text = (schemas_dir() / "v1" / f"{name}.schema.json").read_text(encoding="utf-8")
+        assert schema == json.loads(text)  # the packaged file
+        assert "://" not in text.replace(schema["$schema"], "")  # no remote reference to fetch
         jsonschema.Draft202012Validator.check_schema(schema)
         assert schema["$id"] == f"trackdeg/v1/{name}.schema.json"
+    path = write_mcap(tmp_path / "offline.mcap", run["summary"], run["tracks"], run["evaluations"], run["ids"])
+    for topic, (_name, _, schema) in rec.mcap_schemas(path).items():
+        validator = jsonschema.Draft202012Validator(schema)
+        for message in read_mcap(path)[topic]:
+            validator.validate(message)
 
 
 def test_mcap_channels_schemas_and_validation(run: dict) -> None:
@@ -229,7 +290,7 @@ def test_mcap_is_zstd_compressed(run: dict) -> None:
 
 def test_mcap_bytes_are_the_file(tmp_path: Path, run: dict) -> None:
     """What a Dask worker returns (:func:`mcap_bytes`) is the file :func:`write_mcap` writes."""
-    data = rec.mcap_bytes(run["summary"], run["tracks"], run["evaluations"])
+    data = rec.mcap_bytes(run["summary"], run["tracks"], run["evaluations"], run["ids"])
     assert data == run["mcap"].read_bytes()
     copy = rec.write_file_atomically(tmp_path / "copy.mcap", data)
     assert read_mcap(copy) == read_mcap(run["mcap"])
@@ -268,15 +329,19 @@ def test_mcap_dissipation_and_response_round_trip(run: dict) -> None:
     responses = messages["/hotspot/11/response"] + messages["/hotspot/12/response"]
     assert len(got) == len(responses) == len(evaluations)
     for e, m, r in zip(evaluations, got, responses, strict=True):
-        for name in ("hotspot_id", "line_id", "track", "direction", "traffic", "speed_kmh", "unsprung_mass_kg",
+        hotspot_id = run["ids"][e.section_key]
+        assert m["hotspot_id"] == hotspot_id
+        for name in ("line_id", "track", "direction", "traffic", "speed_kmh", "unsprung_mass_kg",
                      "wheel_load_kN", "first_sleeper", "last_sleeper", "rms_J", "mdd_J", "mdd_index", "rms_dd_J",
                      "converged"):  # fmt: skip
             assert m[name] == getattr(e, name), name
         for name in ("sleepers", "chainage_m", "energy_J", "dd_J"):
             np.testing.assert_array_equal(m[name], getattr(e, name), err_msg=name)
-        assert (r["hotspot_id"], r["traffic"], r["speed_kmh"]) == (e.hotspot_id, e.traffic, e.speed_kmh)
-        for name in ("contact_time_s", "contact_force_N", "history_time_s", "rail_displacement_m",
-                     "sleeper_displacement_m"):  # fmt: skip
+        assert len(m["dd_J"]) == len(m["energy_J"]) - 1  # DD_i = E_{i+1} - E_i (Eq. 45)
+        np.testing.assert_array_equal(m["dd_J"], np.diff(e.energy_J))
+        assert (r["hotspot_id"], r["traffic"], r["speed_kmh"]) == (hotspot_id, e.traffic, e.speed_kmh)
+        np.testing.assert_array_equal(r["contact_time_s"], e.contact_force_time_s)
+        for name in ("contact_force_N", "history_time_s", "rail_displacement_m", "sleeper_displacement_m"):
             np.testing.assert_array_equal(r[name], getattr(e, name), err_msg=name)
     # the physics survived: the hotspot is where the solver put it
     assert got[0]["mdd_J"] == pytest.approx(max(abs(d) for d in got[0]["dd_J"]))
@@ -289,11 +354,11 @@ def test_mcap_log_time_rule(run: dict) -> None:
     assert times["/run/summary"] == [t0]
     track = run["tracks"][0]
     # 1 ms of log time per metre of chainage
-    expected = [t0 + round(c * 1e6) for c in track.chainage_m]
+    expected = [t0 + round(c * 1_000_000) for c in track.chainage_m]
     assert times["/track/L1/1/stiffness"] == expected
-    assert np.diff(times["/track/L1/1/stiffness"]) == pytest.approx(SPACING_M * 1e6, abs=1)
+    assert np.diff(times["/track/L1/1/stiffness"]) == pytest.approx(SPACING_M * 1_000_000, abs=1)  # 1 ms per m
     e = run["evaluations"][0]
-    assert times["/hotspot/11/dissipation"] == [t0 + round(min(e.chainage_m) * 1e6)] * 2
+    assert times["/hotspot/11/dissipation"] == [t0 + round(min(e.chainage_m) * 1_000_000)] * 2
     assert times["/hotspot/11/response"] == times["/hotspot/11/dissipation"]
 
 
@@ -301,7 +366,7 @@ def test_mcap_non_finite_values_written_as_null(tmp_path: Path, run: dict) -> No
     t = run["tracks"][0]
     r = t.r.copy()
     r[3] = np.nan
-    path = write_mcap(tmp_path / "nan.mcap", run["summary"], [replace(t, r=r)], [])
+    path = write_mcap(tmp_path / "nan.mcap", run["summary"], [replace(t, r=r)], [], {})
     got = read_mcap(path)["/track/L1/1/stiffness"]
     assert got[3]["r"] is None
     assert got[4]["r"] == t.r[4]
@@ -390,7 +455,7 @@ def test_rrd_time_histories(run: dict, rrd: rec.RrdContents) -> None:
     force = "hotspots/11/contact_force/up_passenger_300kmh"
     np.testing.assert_array_equal(rrd.scalars(force), e.contact_force_N)
     # the `time` timeline is a duration in integer ns
-    np.testing.assert_allclose(rrd.index(force, "time"), e.contact_time_s, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(rrd.index(force, "time"), e.contact_force_time_s, rtol=0, atol=1e-9)
     rail = "hotspots/11/displacement/rail/up_passenger_300kmh"
     np.testing.assert_array_equal(rrd.scalars(rail), e.rail_displacement_m)
     np.testing.assert_allclose(rrd.index(rail, "time"), e.history_time_s, rtol=0, atol=1e-9)
@@ -421,7 +486,7 @@ def test_rrd_columns_equal_the_sdk_archetypes() -> None:
 
     values = np.array([0.5, -1.25, 3.0e-7, np.nan])
     (sdk_scalars,) = rr.Scalars.columns(scalars=values)
-    ours = rec._scalars_column(values)
+    ours = rerun_arrow.scalars_column(values)
     assert ours.component_descriptor() == sdk_scalars.component_descriptor()
     ours_arrow, sdk_arrow = ours.as_arrow_array(), sdk_scalars.as_arrow_array()
     assert ours_arrow.type == sdk_arrow.type
@@ -429,12 +494,12 @@ def test_rrd_columns_equal_the_sdk_archetypes() -> None:
     np.testing.assert_array_equal(ours_arrow.flatten().to_numpy(), sdk_arrow.flatten().to_numpy())  # NaN == NaN
 
     (sdk_name,) = rr.SeriesLines.columns(names=["E_i up_freight_80kmh [J]"])
-    (our_name,) = rec._series_name("E_i up_freight_80kmh [J]")
+    (our_name,) = rerun_arrow.series_name("E_i up_freight_80kmh [J]")
     assert our_name.component_descriptor() == sdk_name.component_descriptor()
     assert our_name.as_arrow_array().equals(sdk_name.as_arrow_array())
 
     arrays = [np.array([1.0, 2.5, 0.125]), np.linspace(0.0, 1.0, 33), np.array([7.0])]
-    ours_bars = rec._BarValues().rows(arrays)
+    ours_bars = rerun_arrow.BarValues().rows(arrays)
     sdk_bars = [rr.BarChart(a).as_component_batches()[0] for a in arrays]
     assert {b.component_descriptor() for b in sdk_bars} == {rr.BarChart.descriptor_values()}
     sdk_arrow = pa.concat_arrays([b.as_arrow_array() for b in sdk_bars])
@@ -486,12 +551,12 @@ def test_rrd_file_equals_one_written_through_the_archetypes(tmp_path: Path, run:
             out[key] = out.get(key, 0) + 1
         return out
 
-    monkeypatch.setattr(rec, "_scalars_column", lambda values: list(rr.Scalars.columns(scalars=values))[0])
-    monkeypatch.setattr(rec, "_series_name", lambda name: list(rr.SeriesLines.columns(names=[name])))
-    monkeypatch.setattr(rec, "_ChunkWriter", DirectWriter)
-    monkeypatch.setattr(rec._BarValues, "rows", lambda self, arrays: pa.concat_arrays(
+    monkeypatch.setattr(rerun_writer, "scalars_column", lambda values: list(rr.Scalars.columns(scalars=values))[0])
+    monkeypatch.setattr(rerun_writer, "series_name", lambda name: list(rr.SeriesLines.columns(names=[name])))
+    monkeypatch.setattr(rerun_writer, "ChunkWriter", DirectWriter)
+    monkeypatch.setattr(rerun_arrow.BarValues, "rows", lambda self, arrays: pa.concat_arrays(
         [rr.BarChart(a).as_component_batches()[0].as_arrow_array() for a in arrays]))
-    reference = write_rrd(tmp_path / "archetypes.rrd", run["summary"], run["tracks"], run["evaluations"])
+    reference = write_rrd(tmp_path / "archetypes.rrd", run["summary"], run["tracks"], run["evaluations"], run["ids"])
     got, want = read_rrd(run["rrd"]), read_rrd(reference)
     assert got.entity_paths == want.entity_paths
     assert _same(got.temporal, want.temporal)
@@ -500,15 +565,37 @@ def test_rrd_file_equals_one_written_through_the_archetypes(tmp_path: Path, run:
     assert chunks_per_entity(run["rrd"]) == chunks_per_entity(reference)
 
 
+def test_rrd_passes_rerun_rrd_verify(tmp_path: Path, run: dict) -> None:
+    """The SDK's own checker (``rerun rrd verify``) loads and interprets the file without error.
+    Run with a throw-away home whose Rerun analytics are off (the CLI writes its analytics
+    config on first use)."""
+    import os
+    import subprocess
+    import sys
+
+    cli = Path(sys.executable).with_name("rerun")
+    if not cli.is_file():
+        pytest.skip("no rerun executable next to this Python")
+    config = tmp_path / "config"
+    (config / "rerun").mkdir(parents=True)
+    (config / "rerun" / "analytics.json").write_text(json.dumps({"analytics_enabled": False}), encoding="utf-8")
+    env = {**os.environ, "HOME": str(tmp_path), "XDG_CONFIG_HOME": str(config),
+           "XDG_DATA_HOME": str(tmp_path / "data"), "RERUN_ANALYTICS": "0"}  # fmt: skip
+    result = subprocess.run([str(cli), "rrd", "verify", str(run["rrd"])], env=env, capture_output=True, text=True,
+                            timeout=120, check=False)  # fmt: skip
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "verified without error" in result.stdout + result.stderr
+
+
 def test_rrd_recording_id_follows_run_key(tmp_path: Path, run: dict) -> None:
-    again = write_rrd(tmp_path / "again.rrd", run["summary"], run["tracks"][:1], [])
+    again = write_rrd(tmp_path / "again.rrd", run["summary"], run["tracks"][:1], [], {})
     assert read_rrd(again).recording_id == read_rrd(run["rrd"]).recording_id
 
 
 def test_hotspot_order_follows_ranking(run: dict) -> None:
-    assert rec._hotspot_order(run["summary"], run["evaluations"]) == [11, 12]
+    assert rec.hotspot_order(run["summary"], run["evaluations"], run["ids"]) == [11, 12]
     unranked = replace(run["summary"], top=[])
-    assert rec._hotspot_order(unranked, run["evaluations"])[0] in (11, 12)
+    assert rec.hotspot_order(unranked, run["evaluations"], run["ids"])[0] in (11, 12)
 
 
 # --------------------------------------------------------------------------------------
@@ -552,12 +639,14 @@ def test_replay_bad_files_exit_2(tmp_path: Path, run: dict) -> None:
 
 
 # --------------------------------------------------------------------------------------
-# from_pipeline (duck-typed pipeline objects, the store's real input classes)
+# The pipeline's records (trackdeg.pipeline.recording_inputs) with the store's one ranking
 # --------------------------------------------------------------------------------------
-def test_from_pipeline_builds_records_equal_to_the_store_inputs(tmp_path: Path, run: dict) -> None:
+def test_run_records_top_is_the_store_ranking(tmp_path: Path, run: dict) -> None:
     from types import SimpleNamespace
 
-    from trackdeg.store import EvaluationInput, HotspotInput, RunInput
+    from trackdeg.pipeline.recording_inputs import run_records
+    from trackdeg.store import HotspotInput, RunInput
+    from trackdeg.store.write import rank
 
     e = run["evaluations"][0]
     t = run["tracks"][0]
@@ -565,55 +654,33 @@ def test_from_pipeline_builds_records_equal_to_the_store_inputs(tmp_path: Path, 
                               chainage_m=tuple(t.chainage_m.tolist()),
                               stiffness_MN_per_m=tuple(t.stiffness_MN_per_m.tolist()),
                               baseline_MN_per_m=tuple(t.baseline_MN_per_m.tolist()), r=tuple(t.r.tolist()))  # fmt: skip
-    hotspot = SimpleNamespace(line_id="L1", track="1", first_sleeper=120, last_sleeper=120)
-    sections = [SimpleNamespace(key=f"L1|1|120|{d}", direction=d, hotspot=hotspot) for d in ("up", "down")]
-    mapped = SimpleNamespace(profiles={("L1", "1"): profile}, sections=sections)
-    uniform = float(np.median(e.energy_J))
-    outcomes = [
-        SimpleNamespace(section_key=s.key, traffic="passenger", speed_kmh=e.speed_kmh, unsprung_mass_kg=900.0,
-                        wheel_load_kN=100.0, axles_per_day=axles, rms_J=e.rms_J, mdd_J=e.mdd_J * scale,
-                        mdd_index=e.mdd_index, rms_dd_J=e.rms_dd_J, converged=True,
-                        sleepers=tuple(e.sleepers.tolist()), chainage_m=tuple(e.chainage_m.tolist()),
-                        energy_J=tuple(e.energy_J.tolist()), dd_J=tuple((e.energy_J - uniform).tolist()),
-                        contact_force_time_s=tuple(e.contact_time_s.tolist()),
-                        contact_force_N=tuple(e.contact_force_N.tolist()),
-                        history_time_s=tuple(e.history_time_s.tolist()),
-                        rail_displacement_m=tuple(e.rail_displacement_m.tolist()),
-                        sleeper_displacement_m=tuple(e.sleeper_displacement_m.tolist()))
-        for s, axles, scale in ((sections[0], 100.0, 1.0), (sections[1], 100.0, 2.0))
-    ]  # fmt: skip
-    store_inputs = SimpleNamespace(
+    mapped = SimpleNamespace(profiles={("L1", "1"): profile})
+    up, down = e, replace(e, section_key=e.section_key.replace("/up", "/down"), direction="down", mdd_J=2 * e.mdd_J)
+    evaluations = [up, down]
+    hotspots = [HotspotInput(key=x.section_key, line_id="L1", track="1", first_sleeper=120, last_sleeper=120,
+                             chainage_m=1072.0, n1=N1, n2=1, n3=N3, r_values=(0.25,),
+                             baseline_stiffness_MN_per_m=50.0, direction=x.direction) for x in evaluations]  # fmt: skip
+    inputs = SimpleNamespace(
         run=RunInput(input_hashes={"profile": "0" * 64}, parameters={}, solver_version="1",
                      started_at=datetime(2026, 12, 14, 20, tzinfo=UTC), timings={"solve_s": 1.5}),
-        tracks=[object()],
-        hotspots=[HotspotInput(key=s.key, line_id="L1", track="1", first_sleeper=120, last_sleeper=120,
-                               chainage_m=1072.0, n1=N1, n2=1, n3=N3, r_values=(0.25,),
-                               baseline_stiffness_MN_per_m=50.0, direction=s.direction) for s in sections],
-        evaluations=[EvaluationInput(hotspot=o.section_key, traffic=o.traffic, speed_kmh=o.speed_kmh,
-                                     unsprung_mass_kg=o.unsprung_mass_kg, wheel_load_kN=o.wheel_load_kN,
-                                     axles_per_day=o.axles_per_day, rms_J=o.rms_J, mdd_J=o.mdd_J,
-                                     mdd_index=o.mdd_index, rms_dd_J=o.rms_dd_J, dd_degraded_J=0.0,
-                                     uniform_energy_J=uniform, converged=True, achieved_tolerance=0.0,
-                                     sleepers=o.sleepers, chainage_m=o.chainage_m, energy_J=o.energy_J,
-                                     dd_J=o.dd_J) for o in outcomes],
+        tracks=[object()], hotspots=hotspots, evaluations=evaluations,
     )  # fmt: skip
-    summary, tracks, evaluations = rec.from_pipeline(mapped, outcomes, store_inputs, run_id=5, run_key="abc",
-                                                     hotspot_ids={sections[0].key: 41, sections[1].key: 42})
+    ids = {up.section_key: 41, down.section_key: 42}
+    ranking = rank(hotspots, evaluations)
+    summary, tracks, records = run_records(mapped, evaluations, inputs, ranking, run_id=5, run_key="abc",
+                                           hotspot_ids=ids)  # fmt: skip
     assert (summary.run_id, summary.n_tracks, summary.n_hotspots, summary.n_evaluations) == (5, 1, 2, 2)
     assert summary.created_at == datetime(2026, 12, 14, 20, tzinfo=UTC)
     assert summary.timings == {"solve_s": 1.5}
     # the store's ranking: the `down` section has twice the MDD at the same traffic
     assert [(r["rank"], r["hotspot_id"], r["direction"]) for r in summary.top] == [(1, 42, "down"), (2, 41, "up")]
-    assert [ev.hotspot_id for ev in evaluations] == [41, 42]
-    assert [ev.direction for ev in evaluations] == ["up", "down"]
-    np.testing.assert_array_equal(evaluations[0].energy_J, e.energy_J)
-    np.testing.assert_array_equal(evaluations[0].dd_J, np.diff(e.energy_J))  # Eq. 45, not E_i - E_uniform
-    np.testing.assert_array_equal(evaluations[0].contact_force_N, e.contact_force_N)
+    assert [r["score_J_per_year"] for r in summary.top] == [s.score_J_per_year for s in ranking]
+    assert records == evaluations
     np.testing.assert_array_equal(tracks[0].stiffness_MN_per_m, t.stiffness_MN_per_m)
     paths = rec.recording_paths(tmp_path, summary.run_id)
-    write_mcap(paths[0], summary, tracks, evaluations)
-    write_rrd(paths[1], summary, tracks, evaluations)
-    assert read_mcap(paths[0])["/run/summary"][0]["top"][0]["hotspot_key"] == sections[1].key
+    write_mcap(paths[0], summary, tracks, records, ids)
+    write_rrd(paths[1], summary, tracks, records, ids)
+    assert read_mcap(paths[0])["/run/summary"][0]["top"][0]["hotspot_key"] == down.section_key
     assert {v["origin"] for v in read_rrd(paths[1]).views if v["class"] == "BarChart"} == {
         "hotspots/42/energy_by_speed", "hotspots/41/energy_by_speed"}  # fmt: skip
-    assert rec._hotspot_order(summary, evaluations) == [42, 41]
+    assert rec.hotspot_order(summary, records, ids) == [42, 41]

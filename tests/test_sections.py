@@ -12,9 +12,8 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from trackdeg.cli.app import app
-from trackdeg.core.params import Support, hotspot_track, rail_profile
-from trackdeg.io.problems import InputError, SectionError
-from trackdeg.io.readers import BALLAST_DAMPING_RATIO, TrackOperations, TrackProfile, TrafficClass
+from trackdeg.core.params import BALLAST_DAMPING_RATIO, Support, hotspot_track, rail_profile
+from trackdeg.errors import InputError, SectionError
 from trackdeg.network.sections import (
     analyse_track,
     build_sections,
@@ -23,6 +22,7 @@ from trackdeg.network.sections import (
     rolling_median_baseline,
     stiffness_ratios,
 )
+from trackdeg.network.types import TrackOperations, TrackProfile, TrafficClass
 from trackdeg.pipeline.mapping import map_network
 from trackdeg.testing.synthetic import write_network
 
@@ -275,7 +275,7 @@ def test_cli_synth(tmp_path: Path) -> None:
 
 
 def test_default_lengths_from_the_solver_calibration() -> None:
-    pytest.importorskip("trackdeg.core.model")
+    pytest.importorskip("trackdeg.network.lengths")
     analysis = analyse_track(make_profile(dip(r=(0.3,))))
     slow = TrackOperations("A", "1", (TrafficClass("fr", 80 / 3.6, 1200, 110e3, 1),))
     fast = TrackOperations("A", "1", (TrafficClass("hs", 300 / 3.6, 900, 85e3, 1),))

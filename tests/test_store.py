@@ -21,7 +21,7 @@ import sqlalchemy as sa
 from typer.testing import CliRunner
 
 from trackdeg.cli.app import app
-from trackdeg.network.ranking import DAYS_PER_YEAR
+from trackdeg.errors import StoreQueryError
 from trackdeg.store import (
     HOTSPOT_RANKING_COLUMNS,
     NETWORK_RANKING_COLUMNS,
@@ -41,6 +41,7 @@ from trackdeg.store import (
 from trackdeg.store import write as store_write
 from trackdeg.store.models import Base
 from trackdeg.testing.store_runs import SyntheticRun, synthetic_run
+from trackdeg.units import DAYS_PER_YEAR
 
 #: The columns of the view that are a contract (names exactly as here).
 CONTRACT_COLUMNS = (
@@ -162,6 +163,10 @@ def test_filters_top_line_and_run(store_url: str, small: SyntheticRun) -> None:
     assert len(csv.stdout.splitlines()) == 3
     with pytest.raises(RunNotFoundError, match="recent run ids"):
         hotspots(store_url, run=9999)
+    with pytest.raises(StoreQueryError, match="top must be >= 1"):
+        hotspots(store_url, top=0)
+    with pytest.raises(StoreQueryError, match="top must be >= 1"):
+        network_hotspots(store_url, top=0)
 
 
 def test_view_contract_in_plain_sql(store_url: str, small: SyntheticRun) -> None:
@@ -259,13 +264,54 @@ def test_run_invisible_until_commit(store_url: str, small: SyntheticRun, monkeyp
 
 
 def test_bad_input_is_rejected_before_writing(store_url: str, small: SyntheticRun) -> None:
-    orphan = [*small.evaluations[:-1], dataclasses.replace(small.evaluations[-1], hotspot="nowhere")]
+    upgrade(store_url)
+    orphan = [*small.evaluations[:-1], dataclasses.replace(small.evaluations[-1], section_key="nowhere")]
     with pytest.raises(StoreInputError, match="unknown hotspot 'nowhere'"):
         write_run(store_url, small.run, small.tracks, small.hotspots, orphan)
     with pytest.raises(StoreInputError, match="without any evaluation"):
         write_run(store_url, small.run, small.tracks, small.hotspots, small.evaluations[3:])
     with pytest.raises(StoreInputError, match="no TrackSummaryInput"):
         write_run(store_url, small.run, small.tracks[1:], small.hotspots, small.evaluations)
+    bad = dataclasses.replace(small.evaluations[0], rms_J=float("nan"))
+    with pytest.raises(StoreInputError, match="rms_J must be finite"):
+        write_run(store_url, small.run, small.tracks, small.hotspots, [bad, *small.evaluations[1:]])
+    design = dataclasses.replace(small.evaluations[0], traffic=None)
+    with pytest.raises(StoreInputError, match="traffic class name"):
+        write_run(store_url, small.run, small.tracks, small.hotspots, [design, *small.evaluations[1:]])
+    elsewhere = dataclasses.replace(small.evaluations[0], track="T9")
+    with pytest.raises(StoreInputError, match="its hotspot on"):
+        write_run(store_url, small.run, small.tracks, small.hotspots, [elsewhere, *small.evaluations[1:]])
+    with pytest.raises(StoreInputError, match="ranking names"):
+        _write_ranked(store_url, small, store_write.rank(small.hotspots, small.evaluations)[1:])
+    assert _counts(store_url) == dict.fromkeys(TABLES, 0)  # nothing was written
+
+
+def _write_ranked(url: str, data: SyntheticRun, ranking: Any) -> Any:
+    return write_run(url, data.run, data.tracks, data.hotspots, data.evaluations, ranking=ranking)
+
+
+def test_one_ranking_per_run(store_url: str, small: SyntheticRun, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A ranking passed in is the one stored (write_run does not rank again); without one,
+    write_run ranks once, and stores the same."""
+    ranking = store_write.rank(small.hotspots, small.evaluations)
+    calls: list[int] = []
+    original = store_write.rank
+
+    def counted(*args: Any, **kwargs: Any) -> Any:
+        calls.append(1)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(store_write, "rank", counted)
+    _write_ranked(store_url, small, ranking)
+    assert calls == []
+    stored = hotspots(store_url)
+    assert stored["hotspot_key"].tolist() == [s.hotspot for s in ranking]
+    assert stored["score_J_per_year"].tolist() == [s.score_J_per_year for s in ranking]
+    other = synthetic_run(seed=4, sleepers_per_track=400)
+    _write(store_url, other)
+    assert calls == [1]
+    assert hotspots(store_url)["hotspot_key"].tolist() == [s.hotspot for s in original(other.hotspots,
+                                                                                        other.evaluations)]
 
 
 def test_concurrent_writers_different_runs_both_succeed(store_url: str) -> None:
@@ -454,12 +500,15 @@ def test_evaluations_and_profiles_round_trip(store_url: str, small: SyntheticRun
     assert (frame["run_id"] == outcome.run_id).all()
     stored = {(r["hotspot_key"], r["traffic"]): r for r in frame.to_dict(orient="records")}
     for e in small.evaluations:
-        row = stored[(e.hotspot, e.traffic)]
-        assert row["sleeper"] == list(e.sleepers)
+        row = stored[(e.section_key, e.traffic)]
+        assert row["sleeper"] == e.sleepers.tolist()
         # JSON keeps doubles exactly (shortest repr round-trips)
-        assert row["energy_J"] == list(e.energy_J)
-        assert row["dd_J"] == list(e.dd_J)
-        assert row["profile_chainage_m"] == list(e.chainage_m)
+        assert row["energy_J"] == e.energy_J.tolist()
+        # DD_i = E_{i+1} - E_i (Eq. 45): one fewer than the supports
+        assert row["dd_J"] == np.diff(e.energy_J).tolist()
+        assert len(row["dd_J"]) == len(row["sleeper"]) - 1
+        assert row["profile_chainage_m"] == e.chainage_m.tolist()
+        assert row["achieved_tolerance"] == e.error_estimate
         assert (row["mdd_J"], row["mdd_sleeper"], row["mdd_chainage_m"]) == (e.mdd_J, e.mdd_sleeper, e.mdd_chainage_m)
         assert row["converged"] is True
     plain = evaluations(store_url)

@@ -8,14 +8,19 @@ explained in docs/REPRODUCTION.md).
 from __future__ import annotations
 
 import json
+import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from trackdeg import studies
 from trackdeg.cli.app import app
-from trackdeg.studies import runner as studies
+from trackdeg.core.params import NOMINAL_SUPPORT
+from trackdeg.studies.cases import support_with_ballast
+from trackdeg.units import N_PER_M_PER_MN_PER_M
 
 JOBS = 2
 
@@ -82,9 +87,9 @@ def test_convergence_settings_of_the_studies_are_converged() -> None:
 @pytest.mark.parametrize("speed", [140.0, 300.0])
 def test_mdd_grows_as_the_support_weakens(ratio: tuple[studies.Tables, dict], speed: float) -> None:
     m = ratio[0]["measures"]
-    mdd = [studies._at(m, speed, "mdd_J", r=r) for r in (0.25, 0.5, 0.75)]
+    mdd = [studies.value_at(m, speed, "mdd_J", r=r) for r in (0.25, 0.5, 0.75)]
     assert mdd[0] > mdd[1] > mdd[2]
-    rms = [studies._at(m, speed, "rms_J", r=r) for r in (0.25, 0.5, 0.75)]
+    rms = [studies.value_at(m, speed, "rms_J", r=r) for r in (0.25, 0.5, 0.75)]
     assert rms[0] > rms[1] > rms[2]
 
 
@@ -113,7 +118,8 @@ def test_dissipation_peak_is_the_wheel_track_resonance(ratio: tuple[studies.Tabl
     # The first peak of uniform E vs speed sits at v = l_s f1 with f1 the first resonance of
     # the wheel/track system (~45 Hz, 97 km/h), within the 10 km/h step of the coarse grid...
     assert res["uniform_energy_J_peak_kmh"] == pytest.approx(res["system_v1_kmh"], abs=10.0)
-    # ...and not at the track-only receptance peak (75 Hz, 162 km/h; MODEL_NOTES).
+    # ...and not at the track-only receptance peak (75 Hz, 162 km/h; docs/REPRODUCTION.md,
+    # conclusion v: 75.5 Hz with nh = 2, and docs/MODEL.md, validation: 76 Hz).
     assert res["track_f1_Hz"] == pytest.approx(75.0, abs=2.0)
     assert abs(res["uniform_energy_J_peak_kmh"] - res["track_v1_kmh"]) > 40.0
 
@@ -171,12 +177,13 @@ def test_soft_subgrade_degrades_more(subgrade: tuple[studies.Tables, dict]) -> N
     m = subgrade[0]["measures"]
     for r in (0.25, 0.75):
         for v in (80.0, 300.0):
-            rms = [studies._at(m, v, "rms_J", kb_MN=kb, r=r) for kb in (30.0, 50.0, 200.0)]
+            rms = [studies.value_at(m, v, "rms_J", kb_MN=kb, r=r) for kb in (30.0, 50.0, 200.0)]
             assert rms[0] > rms[1] > rms[2]
-            assert studies._at(m, v, "mdd_J", kb_MN=30.0, r=r) > studies._at(m, v, "mdd_J", kb_MN=200.0, r=r)
+            assert studies.value_at(m, v, "mdd_J", kb_MN=30.0, r=r) > studies.value_at(m, v, "mdd_J", kb_MN=200.0, r=r)
     # Not everywhere: near its own wheel/track resonance (v = l_s f1 = 139 km/h) the stiff
     # track's MDD exceeds the soft track's for the mild defect (r = 0.75).
-    assert studies._at(m, 140.0, "mdd_J", kb_MN=200.0, r=0.75) > studies._at(m, 140.0, "mdd_J", kb_MN=30.0, r=0.75)
+    stiff, soft = (studies.value_at(m, 140.0, "mdd_J", kb_MN=kb, r=0.75) for kb in (200.0, 30.0))
+    assert stiff > soft
 
 
 @pytest.mark.slow
@@ -201,7 +208,8 @@ def test_parameter_effects(parameters: tuple[studies.Tables, dict]) -> None:
     assert k["pad_1000_over_30_mdd"]["300"] > 3.0
     assert k["pad_1000_over_30_rms"]["300"] > 1.5
     # Conclusion ix: higher unsprung mass, higher MDD at high speed.
-    mdd = [studies._at(m, 300.0, "mdd_J", parameter="unsprung_mass", level=lv) for lv in ("lower", "nominal", "upper")]
+    mdd = [studies.value_at(m, 300.0, "mdd_J", parameter="unsprung_mass", level=lv)
+           for lv in ("lower", "nominal", "upper")]
     assert mdd[0] < mdd[1] < mdd[2]
     # Pad damping is irrelevant (< 1 %); sleeper mass matters little at low speed.
     assert k["pad_damping"]["lower"]["max_abs_mdd_change"] < 0.01
@@ -218,10 +226,24 @@ def test_parameter_effects(parameters: tuple[studies.Tables, dict]) -> None:
 def test_design_chart_optimum(tmp_path: Path) -> None:
     folder, t = studies.run_study("design-chart", tmp_path, res="coarse", jobs=JOBS, show_progress=False)
     opt = t["optimum"]
-    lo, hi = min(studies.RESOLUTIONS["coarse"].design_pad_MN), max(studies.RESOLUTIONS["coarse"].design_pad_MN)
-    assert opt["kp_opt_mdd_MN"].between(lo, hi).all()
-    # At 300 km/h a soft pad on a stiff subgrade gives the least MDD, for every r (§3.6).
+    softest = min(studies.RESOLUTIONS["coarse"].design_pad_MN)
+    # §3.6 (docs/REPRODUCTION.md, "Design charts"): at 300 km/h the softest pad minimises MDD
+    # and RMS on every subgrade and for every r; RMS is minimised by the softest pad everywhere.
+    at300 = opt[np.isclose(opt["speed_kmh"], 300.0)]
+    assert (at300["kp_opt_mdd_MN"] == softest).all()
+    assert (opt["kp_opt_rms_MN"] == softest).all()
+    # At 80 and 140 km/h there is no unique value: for r = 0.75 the MDD optimum is the softest
+    # pad on the softest subgrade, a stiff pad at k_b = 100 MN/m and the softest again on the
+    # stiffest subgrade (two valleys) ...
+    for v in (80.0, 140.0):
+        o = opt[np.isclose(opt["speed_kmh"], v) & np.isclose(opt["r"], 0.75)].set_index("kb_MN")["kp_opt_mdd_MN"]
+        assert o[30.0] == softest
+        assert o[100.0] > 3 * softest
+        assert o[200.0] == softest
     k = json.loads((folder / "key_numbers.json").read_text())
+    # ... and it depends on r (the paper's independence of r holds at 300 km/h only).
+    assert k["max_log10_spread_of_kp_opt_over_r"] > 0.5
+    # At 300 km/h a soft pad on a stiff subgrade gives the least MDD, for every r (§3.6).
     for r in (0.25, 0.75):
         best = k["grid_minimum_mdd"][f"300 km/h, r={r:g}"]
         assert (best["kb_MN"], best["kp_MN"]) == (200.0, 30.0)
@@ -229,13 +251,43 @@ def test_design_chart_optimum(tmp_path: Path) -> None:
         assert (folder / name).stat().st_size > 0
 
 
-def test_design_returns_the_minimum_of_its_curve() -> None:
+def test_log_parabola_minimum_finds_the_vertex_in_log_space() -> None:
+    # y = 2 (ln x - ln 150)^2 + 0.7 is a parabola in ln x: the three-point fit is exact, so the
+    # vertex x = 150, y = 0.7 must come back although no grid point lies there.
+    x = np.geomspace(30.0, 1000.0, 7)
+    y = 2.0 * (np.log(x) - np.log(150.0)) ** 2 + 0.7
+    assert not np.isclose(x, 150.0).any()
+    x_opt, y_opt = studies.log_parabola_minimum(x, y)
+    assert x_opt == pytest.approx(150.0, rel=1e-9)
+    assert y_opt == pytest.approx(0.7, rel=1e-9)
+    # The same values read as a parabola in x itself would put the vertex elsewhere: the
+    # refinement is in log x.
+    i = int(np.argmin(y))
+    a, b, _ = np.polyfit(x[i - 1:i + 2], y[i - 1:i + 2], 2)
+    assert abs(-b / (2 * a) - 150.0) > 5.0
+    # A minimum at the end of the grid is that end (no extrapolation beyond the range).
+    assert studies.log_parabola_minimum(x, x) == (30.0, 30.0)
+    assert studies.log_parabola_minimum(x, -x) == (1000.0, -1000.0)
+
+
+def test_design_agrees_with_independent_solves() -> None:
+    # At 300 km/h on the nominal subgrade the softest pad is best (Fig. 8a, Fig. 10), and the
+    # stiffest gives multiples of its MDD (conclusion vii).
     d = studies.design(300.0, 50.0, points=5, jobs=JOBS, show_progress=False)
-    assert d.mdd_min_J <= d.curve["mdd_J"].min() + 1e-12
-    assert 30.0 <= d.kp_opt_mdd_MN <= 1000.0
-    # At 300 km/h on the nominal subgrade the softest pad is best (Fig. 8a, Fig. 10).
     assert d.kp_opt_mdd_MN == pytest.approx(30.0)
     assert d.curve["mdd_J"].iloc[-1] > 3 * d.mdd_min_J
+    # design() solves the track it says: k_b = 50 MN/m is Table 1's nominal support, so the
+    # softest point of its curve equals a solve of the nominal support with a 30 MN/m pad.
+    soft = studies.solve_case(studies.Case(300.0, nominal=replace(NOMINAL_SUPPORT, pad_stiffness=30e6)))
+    assert d.mdd_min_J == pytest.approx(soft["mdd_J"], rel=1e-9)
+    # With a mild defect at 140 km/h an intermediate pad is best (docs/REPRODUCTION.md, design
+    # charts: 115 MN/m on the full grid); the parabola's predicted minimum matches an
+    # independent solve at the refined pad stiffness.
+    d = studies.design(140.0, 50.0, ratio=0.75, points=5, jobs=JOBS, show_progress=False)
+    assert 60.0 < d.kp_opt_mdd_MN < 500.0
+    at_opt = studies.solve_case(studies.Case(140.0, ratios=(0.75,), nominal=support_with_ballast(
+        50.0, "constant_ratio", pad_stiffness=d.kp_opt_mdd_MN * N_PER_M_PER_MN_PER_M)))
+    assert at_opt["mdd_J"] == pytest.approx(d.mdd_min_J, rel=0.01)
 
 
 # ---------------------------------------------------------------- writer and CLI
@@ -274,9 +326,47 @@ def test_design_cli_json(tmp_path: Path) -> None:
                                    "--points", "4", "--jobs", str(JOBS), "--json", "--out", str(tmp_path)])
     assert res.exit_code == 0, res.output
     out = json.loads(res.output)
-    assert 30.0 <= out["pad_stiffness_opt_mdd_MN_per_m"] <= 1000.0
-    assert len(out["curve"]["kp_MN"]) == 4
+    assert (out["speed_kmh"], out["ballast_stiffness_MN_per_m"], out["r"]) == (140.0, 100.0, 0.5)
+    curve = out["curve"]
+    assert len(curve["kp_MN"]) == 4
+    # The curve is the track asked for: its ends equal independent solves (k_b = 100 MN/m,
+    # r = 0.5, the pad range of Table 1).
+    for i, kp in ((0, 30.0), (-1, 1000.0)):
+        assert curve["kp_MN"][i] == pytest.approx(kp)
+        row = studies.solve_case(studies.Case(140.0, ratios=(0.5,), nominal=support_with_ballast(
+            100.0, "constant_ratio", pad_stiffness=kp * N_PER_M_PER_MN_PER_M)))
+        assert curve["mdd_J"][i] == pytest.approx(row["mdd_J"], rel=1e-9)
+        assert curve["rms_J"][i] == pytest.approx(row["rms_J"], rel=1e-9)
+    # The reported optima are those of the printed curve, each for its own measure.
+    kp = np.array(curve["kp_MN"])
+    assert (out["pad_stiffness_opt_mdd_MN_per_m"], out["mdd_min_J"]) == pytest.approx(
+        studies.log_parabola_minimum(kp, np.array(curve["mdd_J"])))
+    assert (out["pad_stiffness_opt_rms_MN_per_m"], out["rms_min_J"]) == pytest.approx(
+        studies.log_parabola_minimum(kp, np.array(curve["rms_J"])))
     assert (tmp_path / "design.png").stat().st_size > 0
+
+
+def test_solve_case_lengthens_the_wake_side_only_where_the_end_criterion_fails() -> None:
+    # Constant ballast damping on a stiff subgrade at 290 km/h: the wake behind the defect is
+    # too long for N3 = 35 (docs/REPRODUCTION.md, end criterion), so the period is lengthened
+    # behind the defect (N3 x 1.5, rounded up) and the indicators stay over the same window.
+    case = studies.Case(290.0, ratios=(0.75,), nominal=support_with_ballast(200.0, "constant"),
+                        damping_model="constant")
+    fixed = studies.solve_case(replace(case, extend=False))
+    assert fixed["end_deviation"] > studies.END_TOLERANCE
+    assert fixed["n3_period"] == studies.N3
+    row = studies.solve_case(case)
+    assert row["end_deviation"] <= studies.END_TOLERANCE
+    assert row["n3_period"] == math.ceil(1.5 * studies.N3)
+    assert row["n_supports"] == fixed["n_supports"] == studies.N1 + 1 + studies.N3
+    # The window is unchanged in front of the defect (N1 is not lengthened): MDD moves little.
+    assert row["mdd_J"] == pytest.approx(fixed["mdd_J"], rel=0.05)
+    # The nominal track at 300 km/h needs no lengthening.
+    assert studies.solve_case(studies.Case(300.0))["n3_period"] == studies.N3
+
+
+def test_every_study_is_registered_under_its_cli_name() -> None:
+    assert tuple(studies.STUDIES) == studies.STUDY_NAMES
 
 
 def test_saturation_count() -> None:

@@ -14,6 +14,7 @@ from trackdeg.io.problems import ProblemLog
 from trackdeg.io.readers import iter_profile, read_operations, read_profile
 from trackdeg.network.sections import analyse_track
 from trackdeg.testing.synthetic import SPREAD_COV, ZONE_CLASSES, synthesize_network, write_network
+from trackdeg.units import N_PER_M_PER_MN_PER_M
 
 SAMPLE = Path(__file__).resolve().parents[1] / "data" / "sample"
 
@@ -79,7 +80,7 @@ def test_write_network_round_trips_through_the_contract(tmp_path: Path) -> None:
     data, meta = read_profile(paths["profile"], ops_meta["tracks"])
     net = synthesize_network(3.0, seed=9)
     assert len(data) == len(net.profile)
-    assert np.allclose(data["ballast_stiffness"], net.profile["support_stiffness_MN_per_m"] * 1e6)
+    assert np.allclose(data["ballast_stiffness"], net.profile["support_stiffness_MN_per_m"] * N_PER_M_PER_MN_PER_M)
     assert not [w for w in meta["warnings"] if w.column != "support_stiffness_MN_per_m"]
     with pytest.raises(ParameterError):
         synthesize_network(0.0)

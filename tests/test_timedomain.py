@@ -5,7 +5,7 @@ interior compliance against static condensation of exact elements, the static li
 analytic periodic solution and the Winkler estimate, and the dynamic energies for properties
 that hold whatever the reference values (uniformity, mesh and time-step independence, momentum
 balance). The test that drops the interior compliance shows that the mesh-independence test is
-sharp enough to catch the trap described in MODEL_NOTES.
+sharp enough to catch the trap described in docs/MODEL.md ("Numerical facts the solver relies on").
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ import pytest
 
 import trackdeg.core.timedomain as td
 from trackdeg import NOMINAL_SUPPORT, RAIL_PROFILES, Rail, Track, Wheel, hotspot_track
+from trackdeg.core.indicators import indicators
 from trackdeg.errors import ParameterError
 
 REFERENCE = Path(__file__).resolve().parents[1] / "validation" / "data" / "timedomain_reference.json"
@@ -195,7 +196,7 @@ def test_static_deflection_over_support(slow_wheel: td.TimeDomainResult) -> None
 def test_static_deflection_under_the_wheel_inside_elements() -> None:
     """The rail deflection under the wheel, w_w + F_c/k_H, at positions inside elements matches
     the exact static solution. Without the interior compliance it would be low by up to
-    Q c(h/2) = 20 um (1.8 %) mid-element: this is the trap of MODEL_NOTES.
+    Q c(h/2) = 20 um (1.8 %) mid-element: this is the trap of docs/MODEL.md.
 
     Run at 2 km/h (dt = 4 ms, 68 steps per element): at 10 km/h the wheel already rings after
     each support crossing (the deflection under a moving point load on a Timoshenko rail has a
@@ -211,7 +212,7 @@ def test_static_deflection_under_the_wheel_inside_elements() -> None:
     fe = np.interp(x_probe, res.contact_position, under_wheel)
     exact = np.array([_static_deflection_under_load(x, 33) for x in x_probe])
     np.testing.assert_allclose(fe, exact, rtol=3e-4)
-    # mid-span deflects more than over a support (MODEL_NOTES: 1.16 vs 1.10 mm)
+    # mid-span deflects more than over a support (docs/MODEL.md, "Reference values": 1.16 vs 1.10 mm)
     assert fe[6] > fe[0] * 1.03
 
 
@@ -250,7 +251,7 @@ def test_energies_are_non_negative_and_show_the_hotspot(hotspot: Track, hotspot_
     energy = hotspot_300.energy
     assert np.all(energy >= 0.0)
     weak = hotspot.degraded[0]
-    # the support after the weak one takes the largest share (MODEL_NOTES §numbers)
+    # the support after the weak one takes the largest share (docs/MODEL.md, "Reference values")
     assert int(np.argmax(energy)) == weak + 1
     assert energy[weak] < energy[weak + 1]
 
@@ -267,13 +268,20 @@ def test_contact_force_mean_is_minus_q(hotspot: Track, hotspot_300: td.TimeDomai
 def test_committed_reference_matches_the_code(hotspot_300: td.TimeDomainResult) -> None:
     """validation/data/timedomain_reference.json was made by this code: its coarse-mesh 300 km/h
     energies (the default settings) are reproduced. rtol 1e-8: only round-off may differ
-    between machines (sparse LU and BLAS summation order)."""
+    between machines (sparse LU and BLAS summation order). Its fine-mesh (8 elements per bay)
+    energies, the reference of tests/test_validation.py, agree with a fresh coarse run within
+    the mesh tolerance of test_mesh_independence (0.2 %; measured 1.7e-4), and the indicators
+    stored with them are those of the fresh run's energies."""
     payload = json.loads(REFERENCE.read_text())
     case = next(c for c in payload["cases"] if c["speed_kmh"] == 300.0)
     assert case["coarse"]["dt_s"] == hotspot_300.dt
     assert case["coarse"]["periods"] == hotspot_300.periods
     np.testing.assert_allclose(hotspot_300.energy, case["energy_coarse_J"], rtol=1e-8)
-    assert case["max_abs_mesh_difference_rel"] < 2e-3
+    np.testing.assert_allclose(hotspot_300.energy, case["energy_fine_J"], rtol=2e-3)
+    _, mdd, mdd_index, rms, _ = indicators(hotspot_300.energy)
+    assert mdd_index == case["argmax_abs_dd_fine"]
+    assert mdd == pytest.approx(case["max_abs_dd_fine_J"], rel=2e-3)
+    assert rms == pytest.approx(case["rms_fine_J"], rel=2e-3)
 
 
 @pytest.mark.slow
@@ -287,7 +295,7 @@ def test_mesh_independence(hotspot: Track, hotspot_300: td.TimeDomainResult) -> 
 def test_without_interior_compliance_the_energy_is_mesh_dependent(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    """The trap of MODEL_NOTES, reproduced: with shape-function interpolation alone the wheel
+    """The trap of docs/MODEL.md, reproduced: with shape-function interpolation alone the wheel
     runs over a spurious roughness of the element length. At 100 km/h with 4 elements per bay
     its node-passing frequency v/h = 185 Hz sits on the ~200 Hz contact resonance and E is
     inflated by 8 %, by 5 % with 2 elements per bay (measured). With the interior compliance

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from trackdeg.core.model import SolverSettings, solve
+from trackdeg.core import SolverSettings, solve
 from trackdeg.core.params import NOMINAL_SUPPORT, RAIL_PROFILES, Wheel, hotspot_track
 from trackdeg.core.timedomain import simulate_passage
 
@@ -28,7 +28,7 @@ def test_frequency_domain_matches_live_time_domain_within_1_percent(speed_kmh: f
     """A fresh time-domain run (4 elements per bay) against the frequency-domain E_i at nh = 4,
     every support within 1 % (measured: 0.06 % at 100 km/h, 0.19 % at 300 km/h)."""
     td = simulate_passage(TRACK, Wheel(), speed_kmh / 3.6, elements_per_bay=4).energy
-    fd = solve(TRACK, Wheel(), speed_kmh / 3.6, SolverSettings(harmonics=4), _with_uniform=False).energy
+    fd = solve(TRACK, Wheel(), speed_kmh / 3.6, SolverSettings(harmonics=4), with_uniform=False).energy
     rel = np.abs(fd - td) / td
     assert rel.max() < 0.01
 
@@ -42,5 +42,5 @@ def test_frequency_domain_matches_reference_data(speed_kmh: float) -> None:
     harmonic truncation)."""
     td = _reference_cases()[speed_kmh]
     for nh, bound in ((1, 0.01), (8, 0.003)):
-        fd = solve(TRACK, Wheel(), speed_kmh / 3.6, SolverSettings(harmonics=nh), _with_uniform=False).energy
+        fd = solve(TRACK, Wheel(), speed_kmh / 3.6, SolverSettings(harmonics=nh), with_uniform=False).energy
         assert np.max(np.abs(fd - td) / td) < bound, nh

@@ -36,14 +36,15 @@ from threadpoolctl import threadpool_limits
 
 import trackdeg
 from trackdeg import NOMINAL_SUPPORT, RAIL_PROFILES, Track, Wheel, hotspot_track
+from trackdeg.core.indicators import indicators
 from trackdeg.core.timedomain import TimeDomainResult, simulate_passage
+from trackdeg.units import kmh_to_m_per_s
 
 OUT = Path(__file__).resolve().parent / "data" / "timedomain_reference.json"
 SPEEDS_KMH = (100.0, 300.0)
 COARSE, FINE = 4, 8  # elements per bay
 RATIO = 0.25
 N1, N3 = 7, 25
-KMH = 1.0 / 3.6  # factor converting km/h to m/s
 
 
 def _run(track: Track, wheel: Wheel, speed: float, **kwargs: Any) -> tuple[TimeDomainResult, float]:
@@ -70,7 +71,7 @@ def main() -> None:
     uniform = track.uniform(5)
     cases = []
     for v_kmh in SPEEDS_KMH:
-        speed = v_kmh * KMH
+        speed = kmh_to_m_per_s(v_kmh)
         fine, t_fine = _run(track, wheel, speed, elements_per_bay=FINE)
         coarse, t_coarse = _run(track, wheel, speed, elements_per_bay=COARSE)
         half_dt, t_half = _run(track, wheel, speed, elements_per_bay=COARSE, dt=coarse.dt / 2)
@@ -78,6 +79,7 @@ def main() -> None:
         mesh_diff = coarse.energy / fine.energy - 1.0
         dt_diff = coarse.energy / half_dt.energy - 1.0
         e_uniform = float(np.mean(uni.energy))
+        _, mdd_fine, mdd_index_fine, rms_fine, _ = indicators(fine.energy)  # Eqs. 43-45 in [1]
         cases.append(
             {
                 "speed_kmh": v_kmh,
@@ -91,9 +93,9 @@ def main() -> None:
                 "uniform_energy_J": e_uniform,
                 "uniform_energy_spread_rel": float(np.ptp(uni.energy) / e_uniform),
                 "energy_ratio_to_uniform_fine": (fine.energy / e_uniform).tolist(),
-                "rms_fine_J": float(np.sqrt(np.mean(fine.energy**2))),
-                "max_abs_dd_fine_J": float(np.max(np.abs(np.diff(fine.energy)))),
-                "argmax_abs_dd_fine": int(np.argmax(np.abs(np.diff(fine.energy)))),
+                "rms_fine_J": rms_fine,
+                "max_abs_dd_fine_J": mdd_fine,
+                "argmax_abs_dd_fine": mdd_index_fine,
                 "contact_force_mean_N": float(np.mean(fine.contact_force)),
                 "fine": _settings(fine, t_fine),
                 "coarse": _settings(coarse, t_coarse),

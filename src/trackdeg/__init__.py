@@ -7,7 +7,8 @@ scipy only), :mod:`trackdeg.network` (the pure domain), :mod:`trackdeg.io`, :mod
 :mod:`trackdeg.studies` and :mod:`trackdeg.cli`. The names below are the solver's front door.
 """
 
-from trackdeg.core.model import Receptance, Result, SolverSettings, receptance, solve, solve_hotspot
+from trackdeg import _deprecated
+from trackdeg.core import Receptance, Result, SolverSettings, receptance, solve, solve_hotspot
 from trackdeg.core.params import (
     NOMINAL_SUPPORT,
     RAIL_PROFILES,
@@ -19,8 +20,6 @@ from trackdeg.core.params import (
     hotspot_track,
     rail_profile,
 )
-
-from trackdeg import _deprecated
 
 __version__ = "0.1.0"
 

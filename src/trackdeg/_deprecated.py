@@ -19,7 +19,7 @@ from types import ModuleType
 MOVED: dict[str, str] = {
     "trackdeg.params": "trackdeg.core.params",
     "trackdeg.quadrature": "trackdeg.core.quadrature",
-    "trackdeg.model": "trackdeg.core.model",
+    "trackdeg.model": "trackdeg.core",
     "trackdeg.timedomain": "trackdeg.core.timedomain",
     "trackdeg.sections": "trackdeg.network.sections",
     "trackdeg.ranking": "trackdeg.network.ranking",
@@ -29,28 +29,34 @@ MOVED: dict[str, str] = {
     "trackdeg.case": "trackdeg.io.case",
     "trackdeg.recordings": "trackdeg.io.recordings",
     "trackdeg.settings": "trackdeg.io.settings",
-    "trackdeg.runtime": "trackdeg.pipeline.runtime",
-    "trackdeg.sweep": "trackdeg.pipeline.executors",
+    "trackdeg.runtime": "trackdeg.pipeline.executors",
+    "trackdeg.sweep": "trackdeg.pipeline.sweep",
     "trackdeg.mapping": "trackdeg.pipeline.mapping",
     "trackdeg.flows": "trackdeg.orchestration.flow",
     "trackdeg.synthetic": "trackdeg.testing.synthetic",
     "trackdeg.store.synthetic": "trackdeg.testing.store_runs",
     "trackdeg.demo": "trackdeg.cli.demo",
+    "trackdeg.store.errors": "trackdeg.errors",
 }
 
 
 class _AliasLoader(importlib.abc.Loader):
     def __init__(self, old: str, new: str) -> None:
         self.old, self.new = old, new
+        self.spec: importlib.machinery.ModuleSpec | None = None
 
     def create_module(self, spec: importlib.machinery.ModuleSpec) -> ModuleType:
         warnings.warn(f"{self.old} is deprecated and will be removed in trackdeg 0.3; import {self.new} instead",
                       DeprecationWarning, stacklevel=2)
-        return importlib.import_module(self.new)
+        module = importlib.import_module(self.new)
+        self.spec = module.__spec__
+        return module
 
     def exec_module(self, module: ModuleType) -> None:
-        # the new module is already executed; the import system files it under the old name
-        return None
+        # the new module is already executed; the import system has just set its __spec__ to the
+        # alias's spec (it does so unconditionally): give it back its own, or the module would
+        # stop being a package (importlib.resources, submodule imports)
+        module.__spec__ = self.spec
 
 
 class _MovedFinder(importlib.abc.MetaPathFinder):

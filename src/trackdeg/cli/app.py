@@ -1,7 +1,8 @@
 """The ``trackdeg`` command line.
 
 The Typer application and the exit helper; each command group registers its commands on
-:data:`app` from its own module of :mod:`trackdeg.cli`, which imports them in help order. Bad input exits with code 2 and one clear message.
+:data:`app` from its own module of :mod:`trackdeg.cli`, which imports them in help order. Bad
+input exits with code 2 and one clear message.
 """
 
 from __future__ import annotations
@@ -17,9 +18,9 @@ os.environ.setdefault("DO_NOT_TRACK", "1")
 
 import typer  # noqa: E402
 
-from trackdeg.pipeline.runtime import tune_allocator  # noqa: E402
+from trackdeg.pipeline.executors import tune_allocator  # noqa: E402
 
-# this process is the trackdeg command: the solver's numpy temporaries stay on the heap (runtime.py)
+# this process is the trackdeg command: the solver's numpy temporaries stay on the heap (executors.py)
 tune_allocator()
 
 app = typer.Typer(

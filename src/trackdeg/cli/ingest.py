@@ -14,8 +14,11 @@ from typing import Annotated
 import typer
 
 from trackdeg.cli.app import app, fail
-from trackdeg.errors import ParameterError, TrackdegError
-from trackdeg.io.problems import InputError, SectionError
+from trackdeg.errors import InputError, ParameterError, SectionError, TrackdegError
+from trackdeg.network.detection import DEFAULT_HALF_WINDOW, DEFAULT_MERGE_GAP, DEFAULT_THRESHOLD
+
+#: Warnings printed one by one; the rest are counted.
+WARNINGS_SHOWN = 50
 
 
 @app.command()
@@ -24,9 +27,9 @@ def sections(
     operations: Annotated[Path, typer.Argument(help="Operations file (CSV), docs/INPUT.md.")],
     as_json: Annotated[bool, typer.Option("--json", help="Print a JSON list of sections.")] = False,
     mode: Annotated[str, typer.Option(help="idealised | measured")] = "idealised",
-    threshold: Annotated[float, typer.Option(help="Degraded below this r [-].")] = 0.75,
-    window: Annotated[int, typer.Option(help="Half window W of the rolling median [sleepers].")] = 25,
-    merge_gap: Annotated[int, typer.Option(help="Merge hotspots this close [sleepers].")] = 3,
+    threshold: Annotated[float, typer.Option(help="Degraded below this r [-].")] = DEFAULT_THRESHOLD,
+    window: Annotated[int, typer.Option(help="Half window W of the rolling median [sleepers].")] = DEFAULT_HALF_WINDOW,
+    merge_gap: Annotated[int, typer.Option(help="Merge hotspots this close [sleepers].")] = DEFAULT_MERGE_GAP,
     n1: Annotated[int | None, typer.Option(help="N1 (default: solver calibration).")] = None,
     n3: Annotated[int | None, typer.Option(help="N3 (default: solver calibration).")] = None,
 ) -> None:
@@ -46,10 +49,10 @@ def sections(
         raise fail(str(exc)) from exc
     except TrackdegError as exc:
         raise fail(str(exc), code=1) from exc
-    for w in result.warnings[:50]:
+    for w in result.warnings[:WARNINGS_SHOWN]:
         typer.echo(f"warning: {w}", err=True)
-    if len(result.warnings) > 50:
-        typer.echo(f"warning: ... and {len(result.warnings) - 50} more warnings", err=True)
+    if len(result.warnings) > WARNINGS_SHOWN:
+        typer.echo(f"warning: ... and {len(result.warnings) - WARNINGS_SHOWN} more warnings", err=True)
     if as_json:
         typer.echo(json.dumps([s.to_dict() for s in result.sections], indent=1))
         return

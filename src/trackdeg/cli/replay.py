@@ -64,7 +64,8 @@ def replay(
     ] = False,
 ) -> None:
     """Open a run's Rerun recording in the viewer (where a display exists), else say how to open it."""
-    from trackdeg.io.recordings import RecordingError, check_rrd
+    from trackdeg.errors import RecordingError
+    from trackdeg.io.recordings import check_rrd
 
     try:
         check_rrd(recording)

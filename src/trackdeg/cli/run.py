@@ -72,9 +72,10 @@ def _progress() -> Any:
 def run_network(profile: Path, operations: Path, *, db: str | None = None, out: Path | None = None,
                 dask: str | None = None, jobs: int | None = None, use_prefect: bool = True,
                 label: str | None = None, show_progress: bool = True, batch_size: int | None = None) -> Any:
-    """Run the ranking (the Prefect flow, or :func:`trackdeg.pipeline.steps.evaluate_network` with
-    ``use_prefect=False``) with a progress bar; returns the :class:`~trackdeg.pipeline.steps.NetworkResult`.
-    Raises :class:`~trackdeg.io.problems.InputError` for bad files."""
+    """Run the ranking (the Prefect flow, or :func:`trackdeg.pipeline.orchestrator.evaluate_network`
+    with ``use_prefect=False``) with a progress bar; returns the
+    :class:`~trackdeg.pipeline.results.NetworkResult`. Raises :class:`~trackdeg.errors.InputError`
+    for bad files."""
     from trackdeg.io.settings import get_settings, resolve_db_url
 
     settings = get_settings()
@@ -96,7 +97,7 @@ def run_network(profile: Path, operations: Path, *, db: str | None = None, out: 
         progress.start()
     try:
         if not use_prefect:
-            from trackdeg.pipeline.steps import evaluate_network
+            from trackdeg.pipeline.orchestrator import evaluate_network
 
             return evaluate_network(profile, operations, db_url, out_dir, jobs=jobs or 2, dask_address=dask,
                                     progress=on_done, on_total=on_total, label=label)
@@ -175,9 +176,7 @@ def run_command(
 ) -> None:
     """Rank a network's hotspots: ingest, map, solve every section x traffic class, store,
     write the MCAP/Rerun recordings; prints the top-10 and the recordings' paths."""
-    from trackdeg.errors import TrackdegError
-    from trackdeg.io.problems import InputError, SectionError
-    from trackdeg.store.errors import StoreError
+    from trackdeg.errors import InputError, SectionError, StoreError, TrackdegError
 
     for path in (profile, operations):
         if not path.is_file():

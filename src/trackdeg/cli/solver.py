@@ -5,18 +5,22 @@ from __future__ import annotations
 import json
 import warnings
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import numpy as np
 import typer
 
 from trackdeg.cli.app import app, fail
 from trackdeg.errors import CaseFileError, ConvergenceWarning, ParameterError
+from trackdeg.units import KMH_PER_M_PER_S, N_PER_M_PER_MN_PER_M
+
+if TYPE_CHECKING:
+    from trackdeg.io.case import Case
 
 CaseArg = Annotated[Path, typer.Argument(help="Case file (JSON, schemas/v1/case.schema.json).")]
 
 
-def _load(path: Path):  # noqa: ANN202 - returns trackdeg.io.case.Case
+def _load(path: Path) -> Case:
     from trackdeg.io.case import load_case
 
     try:
@@ -39,7 +43,7 @@ def solve(
     from rich.console import Console
     from rich.table import Table
 
-    from trackdeg.core.model import solve as solve_case
+    from trackdeg.core.solver import solve as solve_case
 
     c = _load(case)
     try:
@@ -55,7 +59,7 @@ def solve(
         typer.echo(json.dumps(result.to_dict(), indent=2))
         return
     console = Console()
-    table = Table(title=f"{case.name}: {c.speed * 3.6:.0f} km/h, N = {c.track.n_supports}")
+    table = Table(title=f"{case.name}: {c.speed * KMH_PER_M_PER_S:.0f} km/h, N = {c.track.n_supports}")
     table.add_column("support", justify="right")
     table.add_column("k_b [MN/m]", justify="right")
     table.add_column("E [J]", justify="right")
@@ -63,7 +67,8 @@ def solve(
     for i, e in enumerate(result.energy):
         dd = f"{result.dd[i]:+.4f}" if i < result.dd.size else ""
         mark = " *" if i in c.track.degraded else ""
-        table.add_row(f"{i}{mark}", f"{c.track.supports[i].ballast_stiffness / 1e6:.1f}", f"{e:.4f}", dd)
+        k_b = c.track.supports[i].ballast_stiffness / N_PER_M_PER_MN_PER_M  # N/m -> MN/m
+        table.add_row(f"{i}{mark}", f"{k_b:.1f}", f"{e:.4f}", dd)
     console.print(table)
     console.print(
         f"RMS {result.rms:.4f} J   RMS(DD) {result.rms_dd:.4f} J   MDD {result.mdd:.4f} J at DD index "
@@ -90,7 +95,7 @@ def receptance(
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Stationary rail receptance (displacement / force) of the case's track period."""
-    from trackdeg.core.model import receptance as track_receptance
+    from trackdeg.core.receptance import receptance as track_receptance
 
     c = _load(case)
     if not 0 < fmin < fmax:
@@ -128,7 +133,7 @@ def sweep(
     from functools import partial
 
     from trackdeg.io.case import solve_case_at
-    from trackdeg.pipeline.executors import parallel_map, parse_speeds
+    from trackdeg.pipeline.sweep import parallel_map, parse_speeds
 
     if jobs < 1:
         raise fail(f"--jobs: need at least 1 worker process, got {jobs}")
@@ -137,14 +142,14 @@ def sweep(
         kmh = parse_speeds(speeds)
         if kmh.size == 0:
             raise ParameterError("speeds", "no speed given")
+        critical_kmh = c.track.critical_speed() * KMH_PER_M_PER_S  # m/s -> km/h
         for v in kmh:  # every speed checked before any solve
-            if not 0 < v < c.track.critical_speed() * 3.6:
-                raise ParameterError("speeds", f"{v:g} km/h is not in (0, critical speed "
-                                     f"{c.track.critical_speed() * 3.6:.0f} km/h)")
+            if not 0 < v < critical_kmh:
+                raise ParameterError("speeds", f"{v:g} km/h is not in (0, critical speed {critical_kmh:.0f} km/h)")
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", ConvergenceWarning)
             # N1/N3 that the case leaves open are chosen again at every speed
-            results = parallel_map(partial(solve_case_at, c), list(kmh / 3.6), jobs)
+            results = parallel_map(partial(solve_case_at, c), list(kmh / KMH_PER_M_PER_S), jobs)  # km/h -> m/s
     except ParameterError as exc:
         name = "--speeds" if exc.parameter in ("speeds", "speed") else exc.parameter
         raise fail(f"{case}: {name}: {exc.problem}") from exc

@@ -56,7 +56,7 @@ TABLE_COLUMNS = (
 
 def _store_call(func: Callable[..., T], *args: Any, **kwargs: Any) -> T:
     """``func(*args, **kwargs)``, with the store's errors turned into exit code 2."""
-    from trackdeg.store.errors import StoreError
+    from trackdeg.errors import StoreError
 
     try:
         return func(*args, **kwargs)

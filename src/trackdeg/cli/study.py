@@ -1,8 +1,9 @@
 """``trackdeg study`` and ``trackdeg design``: the paper's parametric studies and its design
 chart (§3 of Sadri, Lu & Steenbergen 2019) from the command line.
 
-Heavy imports (pandas, matplotlib, the solver) stay inside the commands so that
-``trackdeg --help`` stays fast.
+Heavy imports (pandas, matplotlib) stay inside the commands so that ``trackdeg --help`` stays
+fast; the study names and the defaults of Table 1 come from :mod:`trackdeg.studies.names` and
+:mod:`trackdeg.studies.cases`, which import neither.
 """
 
 from __future__ import annotations
@@ -15,15 +16,14 @@ from typing import Annotated
 import typer
 
 from trackdeg.cli.app import app, fail
-
-# Kept here (not imported from trackdeg.studies.runner) so that building the CLI imports no numerics.
-_STUDY_NAMES = ("convergence", "damping-benchmark", "stiffness-ratio", "degraded-count", "subgrade",
-                "parameters", "design-chart")
+from trackdeg.core.params import RAIL_PROFILES, TABLE1
+from trackdeg.studies.cases import NOMINAL_RAIL, PAD_RANGE_MN
+from trackdeg.studies.names import STUDY_NAMES
 
 
 @app.command()
 def study(
-    name: Annotated[str, typer.Argument(help=f"One of: {', '.join(_STUDY_NAMES)}, or all.")],
+    name: Annotated[str, typer.Argument(help=f"One of: {', '.join(STUDY_NAMES)}, or all.")],
     out: Annotated[Path, typer.Option(help="Output folder; each study writes OUT/NAME/.")] = Path("study"),
     jobs: Annotated[int, typer.Option(help="Worker processes (default: all cores).")] = 0,
     resolution: Annotated[
@@ -34,7 +34,7 @@ def study(
     import os
 
     from trackdeg.errors import ParameterError
-    from trackdeg.studies.runner import RESOLUTIONS, STUDY_NAMES, run_study
+    from trackdeg.studies import RESOLUTIONS, run_study
 
     names = list(STUDY_NAMES) if name == "all" else [name]
     if name != "all" and name not in STUDY_NAMES:
@@ -63,10 +63,10 @@ def design(
         float, typer.Option("--ballast-stiffness", help="Ballast/subgrade stiffness k_b per support [MN/m].")
     ],
     r: Annotated[float, typer.Option("--r", help="Stiffness ratio r = k_b,0/k_b,1 of the degraded support.")] = 0.25,
-    rail: Annotated[str, typer.Option(help="Rail profile: 54E1 or 60E1.")] = "54E1",
-    unsprung_mass: Annotated[float, typer.Option(help="Unsprung wheel mass, kg.")] = 900.0,
-    pad_min: Annotated[float, typer.Option(help="Lowest pad stiffness [MN/m].")] = 30.0,
-    pad_max: Annotated[float, typer.Option(help="Highest pad stiffness [MN/m].")] = 1000.0,
+    rail: Annotated[str, typer.Option(help=f"Rail profile: {' or '.join(RAIL_PROFILES)}.")] = NOMINAL_RAIL.name,
+    unsprung_mass: Annotated[float, typer.Option(help="Unsprung wheel mass, kg.")] = TABLE1["unsprung_mass"].nominal,
+    pad_min: Annotated[float, typer.Option(help="Lowest pad stiffness [MN/m].")] = PAD_RANGE_MN[0],
+    pad_max: Annotated[float, typer.Option(help="Highest pad stiffness [MN/m].")] = PAD_RANGE_MN[1],
     points: Annotated[int, typer.Option(help="Pad stiffnesses on the curve (log-spaced).")] = 25,
     jobs: Annotated[int, typer.Option(help="Worker processes (default: all cores).")] = 0,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
@@ -83,8 +83,8 @@ def design(
 
     from trackdeg.core.params import Wheel, rail_profile
     from trackdeg.errors import ParameterError
-    from trackdeg.studies.runner import design as run_design
-    from trackdeg.studies.runner import plot_design
+    from trackdeg.studies import design as run_design
+    from trackdeg.studies import plot_design
 
     if not speed > 0:
         raise fail(f"--speed: must be > 0 km/h, got {speed}")

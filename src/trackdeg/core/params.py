@@ -22,8 +22,9 @@ from typing import Literal
 import numpy as np
 
 from trackdeg.errors import ParameterError
+from trackdeg.units import KMH_PER_M_PER_S
 
-#: Steel properties not given in Table 1 of [1] (see MODEL_NOTES): Young's modulus [Pa],
+#: Steel properties not given in Table 1 of [1] (see docs/MODEL.md, "Conventions"): Young's modulus [Pa],
 #: Poisson's ratio [-], density [kg/m^3]; Timoshenko shear coefficient [-] from §3.1 of [1].
 STEEL_YOUNGS_MODULUS = 210e9
 STEEL_POISSON_RATIO = 0.3
@@ -205,7 +206,7 @@ TABLE1: dict[str, ParameterRange] = {
     "pad_damping": ParameterRange(30e3, 20e3, None),  # N s/m
     "ballast_stiffness": ParameterRange(50e6, 40e6, 60e6),  # N/m
     "ballast_damping": ParameterRange(55e3, None, None),  # N s/m
-    "speed": ParameterRange(float("nan"), 0.0, 300.0 / 3.6),  # m/s (no nominal)
+    "speed": ParameterRange(float("nan"), 0.0, 300.0 / KMH_PER_M_PER_S),  # m/s (no nominal; up to 300 km/h)
     "unsprung_mass": ParameterRange(900.0, 600.0, 1200.0),  # kg
     "static_load": ParameterRange(100e3, None, None),  # N (§3.1)
 }
@@ -224,7 +225,7 @@ NOMINAL_SLEEPER_SPACING = TABLE1["sleeper_spacing"].nominal
 def hertz_contact_stiffness(static_load: float) -> float:
     """Linearised Hertzian contact stiffness k_H = (3e22 * Q)^(1/3) [N/m], Q in newtons (§3.1 in [1])."""
     _check_positive("static_load", static_load)
-    return (3e22 * static_load) ** (1.0 / 3.0)
+    return float((3e22 * static_load) ** (1.0 / 3.0))
 
 
 @dataclass(frozen=True)
@@ -333,7 +334,7 @@ class Track:
         """
         k = float(np.mean([s.static_stiffness for s in self.supports])) / self.sleeper_spacing
         m = self.rail.mass_per_length + float(np.mean([s.sleeper_mass for s in self.supports])) / self.sleeper_spacing
-        return (4.0 * k * self.rail.bending_stiffness / m**2) ** 0.25
+        return float((4.0 * k * self.rail.bending_stiffness / m**2) ** 0.25)
 
 
 def hotspot_track(
@@ -358,3 +359,8 @@ def hotspot_track(
     degraded = tuple(nominal.with_ballast_ratio(float(r), damping_model) for r in ratios)
     supports = (nominal,) * n1 + degraded + (nominal,) * n3
     return Track(rail, sleeper_spacing, supports, nominal, tuple(range(n1, n1 + len(degraded))))
+
+
+#: Ballast damping per unit ballast stiffness of Table 1 in [1]: c_b / k_b = 55 kNs/m / 50 MN/m
+#: [s]; the constant-ratio damping model (§3.4 in [1]) used where no damping was measured.
+BALLAST_DAMPING_RATIO = TABLE1["ballast_damping"].nominal / TABLE1["ballast_stiffness"].nominal

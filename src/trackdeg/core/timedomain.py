@@ -1,7 +1,7 @@
 """Time-domain finite-element model of one wheel passing over a discretely supported rail.
 
 An independent solver of the problem of §2 in [1] (Eqs. 1-6), written to validate the
-frequency-domain solver of :mod:`trackdeg.core.model` by a different method: direct integration in
+frequency-domain solver of :mod:`trackdeg.core.solver` by a different method: direct integration in
 time of a finite-element discretisation instead of Fourier series in space and time.
 
 Model (SI units, displacements positive **downward**, the wheel travels towards +x):
@@ -29,6 +29,10 @@ Accuracy (measured, nominal 54E1 track with one support at r = 0.25, N = 33, def
 halving dt changes E_i by <= 1.4e-4; 5 instead of 3 periods by <= 1.6e-4 (300 km/h). A run
 takes about 1.5 s at 300 km/h and 4 s at 100 km/h on one core. The validation data are made by
 ``validation/make_timedomain_reference.py``.
+
+Layout: the Timoshenko element is :mod:`trackdeg.core.timoshenko_element` (its functions are
+re-exported here), the assembly of the constant matrices :mod:`trackdeg.core.timedomain_assembly`;
+this module holds the settings, the result type and the time stepping (:func:`simulate_passage`).
 
 The trap, and its fix
 ---------------------
@@ -73,10 +77,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 from scipy.sparse.linalg import splu, spsolve
 
-from trackdeg.core.params import Rail, Track, Wheel
+from trackdeg.core.params import Track, Wheel
+from trackdeg.core.timedomain_assembly import assemble_track_system
+from trackdeg.core.timoshenko_element import element_mass, element_stiffness, interior_compliance, shape_functions
 from trackdeg.errors import ParameterError
 
 __all__ = [
@@ -119,147 +125,6 @@ RUN_IN_BAYS = 4
 #: distance; on uniform nominal track at 300 km/h it disturbs E by at most 5e-4 beyond 12 m
 #: (measured at 12-24 m; < 1e-5 at 100 km/h). Checked in the tests with more periods.
 DEFAULT_LEAD_LENGTH = 15.0
-
-#: Number of Gauss-Legendre points of the element mass integration; exact for the degree-6
-#: products of the cubic deflection shape functions.
-_GAUSS_POINTS = 4
-
-
-# --------------------------------------------------------------------------------------------
-# The Timoshenko element of Friedman & Kosmatka [2]
-# --------------------------------------------------------------------------------------------
-def _shear_parameter(rail: Rail, length: float) -> float:
-    """phi = 12 EI / (kappa A G L^2) [-] of an element of length ``length`` [m]."""
-    return 12.0 * rail.bending_stiffness / (rail.shear_stiffness * length**2)
-
-
-def shape_functions(rail: Rail, length: float, xi: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Interdependent-interpolation shape functions of the Timoshenko element [2].
-
-    Parameters
-    ----------
-    rail : Rail
-        Supplies EI [N m^2] and kappa*A*G [N].
-    length : float
-        Element length L [m].
-    xi : array_like
-        Local coordinate x/L [-], 0 at the left node, 1 at the right node.
-
-    Returns
-    -------
-    n_w, n_psi : ndarray, shape ``xi.shape + (4,)``
-        Deflection and rotation shape functions for the nodal dofs (w_1, psi_1, w_2, psi_2):
-        w(x) = n_w . u_e [m], psi(x) = n_psi . u_e [rad]. The rotation psi is the bending
-        rotation of Eq. (4) in [1]; psi = dw/dx without shear deformation.
-
-    Notes
-    -----
-    Eqs. (27)-(28) of [2] with phi = 12 EI / (kappa A G L^2). They solve the static Timoshenko
-    equations EI psi'' + kappa A G (w' - psi) = 0, (kappa A G (w' - psi))' = 0 exactly, hence
-    the element is exact for nodal loads in statics.
-    """
-    s = np.asarray(xi, dtype=float)
-    phi = _shear_parameter(rail, length)
-    c = 1.0 / (1.0 + phi)
-    s2 = s * s
-    s3 = s2 * s
-    n_w = np.stack(
-        [
-            c * (2.0 * s3 - 3.0 * s2 - phi * s + 1.0 + phi),
-            c * length * (s3 - (2.0 + 0.5 * phi) * s2 + (1.0 + 0.5 * phi) * s),
-            -c * (2.0 * s3 - 3.0 * s2 - phi * s),
-            c * length * (s3 - (1.0 - 0.5 * phi) * s2 - 0.5 * phi * s),
-        ],
-        axis=-1,
-    )
-    n_psi = np.stack(
-        [
-            6.0 * c / length * (s2 - s),
-            c * (3.0 * s2 - (4.0 + phi) * s + 1.0 + phi),
-            -6.0 * c / length * (s2 - s),
-            c * (3.0 * s2 - (2.0 - phi) * s),
-        ],
-        axis=-1,
-    )
-    return n_w, n_psi
-
-
-def element_stiffness(rail: Rail, length: float) -> NDArray[np.float64]:
-    """Stiffness matrix [N/m, N, N m] of the Timoshenko element of length ``length`` [m].
-
-    Dofs (w_1, psi_1, w_2, psi_2); Eq. (31) of [2], the energy integral of the shape functions,
-    int EI psi'^2 + kappa A G (w' - psi)^2 dx, in closed form.
-    """
-    ei = rail.bending_stiffness
-    ell = length
-    phi = _shear_parameter(rail, ell)
-    f = ei / ((1.0 + phi) * ell**3)
-    return f * np.array(
-        [
-            [12.0, 6.0 * ell, -12.0, 6.0 * ell],
-            [6.0 * ell, (4.0 + phi) * ell**2, -6.0 * ell, (2.0 - phi) * ell**2],
-            [-12.0, -6.0 * ell, 12.0, -6.0 * ell],
-            [6.0 * ell, (2.0 - phi) * ell**2, -6.0 * ell, (4.0 + phi) * ell**2],
-        ]
-    )
-
-
-def element_mass(rail: Rail, length: float) -> NDArray[np.float64]:
-    """Consistent mass matrix [kg, kg m, kg m^2] of the Timoshenko element.
-
-    M = int_0^L (rho A n_w^T n_w + rho I n_psi^T n_psi) dx with the shape functions of
-    :func:`shape_functions` (translational and rotary inertia), integrated exactly by
-    4-point Gauss-Legendre quadrature.
-    """
-    points, weights = np.polynomial.legendre.leggauss(_GAUSS_POINTS)
-    xi = 0.5 * (points + 1.0)
-    w = 0.5 * length * weights
-    n_w, n_psi = shape_functions(rail, length, xi)
-    return rail.mass_per_length * np.einsum("q,qi,qj->ij", w, n_w, n_w) + rail.rotary_inertia * (
-        np.einsum("q,qi,qj->ij", w, n_psi, n_psi)
-    )
-
-
-def interior_compliance(rail: Rail, length: float, a: ArrayLike) -> NDArray[np.float64]:
-    """Deflection per unit load [m/N] under a point load on a clamped-clamped Timoshenko beam.
-
-    Parameters
-    ----------
-    rail : Rail
-        Supplies EI [N m^2] and S = kappa*A*G [N].
-    length : float
-        Beam (element) length L [m].
-    a : array_like
-        Load position, distance from one end [m], 0 <= a <= L; b = L - a.
-
-    Returns
-    -------
-    ndarray
-        c(a) [m/N]; zero at both ends.
-
-    Notes
-    -----
-    Solving EI psi' = M, M' = -V, V = S (w' - psi), V jumping by -F at x = a, with
-    w = psi = 0 at both ends gives
-
-        c = a b [36 EI^2 + 3 EI S (a^2 + 3 a b + b^2) + S^2 a^2 b^2] / [3 EI S L (12 EI + S L^2)]
-          = a^3 b^3 / (3 EI L^3) + a b / (S L) + a^2 b^2 (a - b)^2 / (S L^5 (1 + phi)),
-
-    phi = 12 EI / (S L^2): the Euler-Bernoulli term, the shear term of a shear beam, and a
-    coupling term that vanishes at mid-span (the shear deformation changes the redundant end
-    reactions of the indeterminate beam unless the load is central). Checked in the tests
-    against static condensation of two exact elements of lengths a and b.
-    """
-    a_arr = np.asarray(a, dtype=float)
-    b_arr = length - a_arr
-    ei = rail.bending_stiffness
-    s = rail.shear_stiffness
-    num = (
-        a_arr
-        * b_arr
-        * (36.0 * ei**2 + 3.0 * ei * s * (a_arr**2 + 3.0 * a_arr * b_arr + b_arr**2) + s**2 * a_arr**2 * b_arr**2)
-    )
-    return num / (3.0 * ei * s * length * (12.0 * ei + s * length**2))
 
 
 # --------------------------------------------------------------------------------------------
@@ -393,113 +258,6 @@ def _check_settings(
             )
 
 
-# --------------------------------------------------------------------------------------------
-# The solver
-# --------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class _TrackSystem:
-    """Assembled constant matrices of rail, supports and wheel mass (no contact spring).
-
-    Mesh: nodes from x = -l_s to x = n_supports l_s (h = l_s / elements_per_bay), supports at
-    x_j = j l_s, j = 0 .. n_supports - 1, clamped rail ends (no dofs) at both end nodes.
-    Dofs numbered along the rail for a narrow band: per node w, psi, then the sleeper of a
-    support node; the wheel dof last.
-    """
-
-    stiffness: sp.csc_matrix  # [N/m etc.]
-    damping: sp.csc_matrix  # [N s/m]
-    mass: sp.csc_matrix  # [kg etc.]
-    element_dofs: NDArray[np.int64]  # (n_el, 4): w1, psi1, w2, psi2; -1 where clamped
-    rail_dof: NDArray[np.int64]  # (n_supports,) rail w dof at each support
-    sleeper_dof: NDArray[np.int64]  # (n_supports,)
-    ballast_damping: NDArray[np.float64]  # (n_supports,) c_b [N s/m]
-    wheel_dof: int
-    n_dof: int
-    n_supports: int
-    element_length: float  # h [m]
-    x_left: float  # x of node 0 [m]
-
-
-def _assemble(track: Track, wheel: Wheel, n_periods: int, elements_per_bay: int) -> _TrackSystem:
-    """Assemble K, C, M of ``n_periods`` repetitions of ``track`` plus the wheel mass."""
-    n_per = len(track.supports)
-    l_s = track.sleeper_spacing
-    h = l_s / elements_per_bay
-    n_sup = n_per * n_periods
-    n_el = (n_sup + 1) * elements_per_bay
-    n_nodes = n_el + 1
-    support_node = (np.arange(n_sup) + 1) * elements_per_bay
-    node_w = np.full(n_nodes, -1, dtype=np.int64)
-    node_psi = np.full(n_nodes, -1, dtype=np.int64)
-    sleeper = np.empty(n_sup, dtype=np.int64)
-    sup_of_node = np.full(n_nodes, -1, dtype=np.int64)
-    sup_of_node[support_node] = np.arange(n_sup)
-    nxt = 0
-    for k in range(1, n_nodes - 1):
-        node_w[k], node_psi[k] = nxt, nxt + 1
-        nxt += 2
-        if sup_of_node[k] >= 0:
-            sleeper[sup_of_node[k]] = nxt
-            nxt += 1
-    wheel_dof = nxt
-    n_dof = nxt + 1
-
-    # rail elements (all equal)
-    ke = element_stiffness(track.rail, h)
-    me = element_mass(track.rail, h)
-    edofs = np.stack([node_w[:-1], node_psi[:-1], node_w[1:], node_psi[1:]], axis=1)
-    ii = np.repeat(edofs, 4, axis=1).ravel()
-    jj = np.tile(edofs, (1, 4)).ravel()
-    keep = (ii >= 0) & (jj >= 0)
-    k_vals = np.tile(ke.ravel(), n_el)[keep]
-    m_vals = np.tile(me.ravel(), n_el)[keep]
-    ii, jj = ii[keep], jj[keep]
-
-    # supports: pad between rail dof r and sleeper s, ballast from s to ground (Eqs. 5-6 in [1])
-    period_idx = np.arange(n_sup) % n_per
-
-    def per_support(name: str) -> NDArray[np.float64]:
-        return track.support_array(name)[period_idx]
-
-    r = node_w[support_node]
-    s = sleeper
-    sup_i = np.concatenate([r, s, r, s])
-    sup_j = np.concatenate([r, s, s, r])
-
-    def pattern(pad: NDArray[np.float64], ballast: NDArray[np.float64]) -> NDArray[np.float64]:
-        return np.concatenate([pad, pad + ballast, -pad, -pad])
-
-    def csc(rows: list[ArrayLike], cols: list[ArrayLike], vals: list[ArrayLike]) -> sp.csc_matrix:
-        coo = sp.coo_matrix(
-            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-            shape=(n_dof, n_dof),
-        )
-        return sp.csc_matrix(coo)
-
-    k_s = pattern(per_support("pad_stiffness"), per_support("ballast_stiffness"))
-    c_s = pattern(per_support("pad_damping"), per_support("ballast_damping"))
-    stiffness = csc([ii, sup_i], [jj, sup_j], [k_vals, k_s])
-    damping = csc([sup_i], [sup_j], [c_s])
-    mass = csc(
-        [ii, s, [wheel_dof]],
-        [jj, s, [wheel_dof]],
-        [m_vals, per_support("sleeper_mass"), [wheel.unsprung_mass]],
-    )
-    return _TrackSystem(
-        stiffness=stiffness,
-        damping=damping,
-        mass=mass,
-        element_dofs=edofs,
-        rail_dof=r,
-        sleeper_dof=s,
-        ballast_damping=per_support("ballast_damping"),
-        wheel_dof=wheel_dof,
-        n_dof=n_dof,
-        n_supports=n_sup,
-        element_length=h,
-        x_left=-l_s,
-    )
-
 
 def simulate_passage(
     track: Track,
@@ -557,7 +315,7 @@ def simulate_passage(
     evaluated = n_periods // 2
     l_s = track.sleeper_spacing
     rail = track.rail
-    sys_ = _assemble(track, wheel, n_periods, elements_per_bay)
+    sys_ = assemble_track_system(track, wheel, n_periods, elements_per_bay)
     stiff, damp, mass, edofs = sys_.stiffness, sys_.damping, sys_.mass, sys_.element_dofs
     wheel_dof, n_dof = sys_.wheel_dof, sys_.n_dof
     n_sup, n_el, h = sys_.n_supports, len(edofs), sys_.element_length
@@ -568,8 +326,8 @@ def simulate_passage(
     x0 = RUN_IN_BAYS * l_s  # start over support RUN_IN_BAYS of the first period
     x_end = (n_sup - 1 - RUN_IN_BAYS) * l_s  # stop as far from the other end
     n_steps = math.ceil((x_end - x0) / (speed * step) - 1e-9)
-    time = step * np.arange(n_steps + 1)
-    x_c = x0 + speed * time
+    time = np.asarray(step * np.arange(n_steps + 1), dtype=np.float64)
+    x_c = np.asarray(x0 + speed * time, dtype=np.float64)
     # element under the wheel and the local coordinate xi = a/h; a point on a node belongs to
     # the element on its right (c = 0 and the shape functions agree there anyway), except at
     # the end, which stays clear of the clamped last element
@@ -665,7 +423,7 @@ def simulate_passage(
         wheel_displacement=hist_wheel,
         rail_displacement_at_supports=hist_rail,
         sleeper_displacement=hist_sleeper,
-        support_position=np.arange(n_per) * l_s,
+        support_position=np.asarray(np.arange(n_per) * l_s, dtype=np.float64),
         dt=step,
         elements_per_bay=elements_per_bay,
         periods=n_periods,

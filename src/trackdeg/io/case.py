@@ -13,11 +13,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from trackdeg.core.model import Result, SolverSettings, calibrate_section_lengths, solve
+from trackdeg.core import Result, SolverSettings, calibrate_section_lengths, solve
 from trackdeg.core.params import (
     NOMINAL_SLEEPER_SPACING,
     NOMINAL_SUPPORT,
     RAIL_PROFILES,
+    TABLE1,
+    DampingModel,
     Rail,
     Support,
     Track,
@@ -25,10 +27,16 @@ from trackdeg.core.params import (
     hotspot_track,
 )
 from trackdeg.errors import CaseFileError, ParameterError
+from trackdeg.network.types import DEFAULT_RAIL_PROFILE
+from trackdeg.units import KMH_PER_M_PER_S, N_PER_KN, N_PER_M_PER_MN_PER_M, NS_PER_M_PER_KNS_PER_M
 
-MN = 1e6  # MN/m -> N/m, MN m^2 -> N m^2
-KN = 1e3  # kN -> N, kNs/m -> N s/m
-KMH = 1.0 / 3.6  # km/h -> m/s
+#: MN m^2 -> N m^2 (rail bending stiffness EI): N per MN, the factor of MN/m -> N/m.
+N_M2_PER_MN_M2 = N_PER_M_PER_MN_PER_M
+#: km/h -> m/s as a factor, as the operations schema's ``x-si-factor`` of ``speed_kmh``: a case and
+#: an operations row with the same km/h give the same speed, to the last bit.
+M_PER_S_PER_KMH = 1.0 / KMH_PER_M_PER_S
+#: The solver settings a case file leaves at their defaults.
+DEFAULT_SETTINGS = SolverSettings()
 
 
 #: Where a model parameter comes from in the case file (for error messages).
@@ -63,7 +71,7 @@ class Case:
     ratios: tuple[float, ...] | None = None  # None: a measured period (support_stiffness list)
     n1: int | None = None  # as given in the file (None: chosen by convergence)
     n3: int | None = None
-    damping_model: str = "constant_ratio"
+    damping_model: DampingModel = "constant_ratio"
 
     @property
     def n1_chosen(self) -> bool:
@@ -78,13 +86,13 @@ class Case:
         t = self.track
         c1, c3 = calibrate_section_lengths(
             t.rail, t.reference, self.ratios, self.wheel, speed,
-            sleeper_spacing=t.sleeper_spacing, damping_model=self.damping_model,  # type: ignore[arg-type]
+            sleeper_spacing=t.sleeper_spacing, damping_model=self.damping_model,
             tolerance=self.settings.tolerance,
         )
         n1 = c1 if self.n1 is None else self.n1
         n3 = c3 if self.n3 is None else self.n3
         return hotspot_track(t.rail, t.reference, self.ratios, n1, n3, t.sleeper_spacing,
-                             self.damping_model)  # type: ignore[arg-type]
+                             self.damping_model)
 
 
 def solve_case_at(case: Case, speed: float) -> Result:
@@ -111,20 +119,22 @@ def _non_finite(data: Any, path: str = "") -> str | None:
 
 def _rail(spec: Any) -> Rail:
     if spec is None:
-        return RAIL_PROFILES["54E1"]
+        return RAIL_PROFILES[DEFAULT_RAIL_PROFILE]
     if isinstance(spec, str):
         return RAIL_PROFILES[spec]
-    return Rail(bending_stiffness=spec["EI_MNm2"] * MN, mass_per_length=spec["mass_kg_per_m"], name="custom")
+    return Rail(bending_stiffness=spec["EI_MNm2"] * N_M2_PER_MN_M2, mass_per_length=spec["mass_kg_per_m"],
+                name="custom")
 
 
 def _nominal_support(spec: dict[str, Any]) -> Support:
     n = NOMINAL_SUPPORT
+    mn, kns = N_PER_M_PER_MN_PER_M, NS_PER_M_PER_KNS_PER_M
     return Support(
-        pad_stiffness=spec.get("pad_stiffness_MN_per_m", n.pad_stiffness / MN) * MN,
-        pad_damping=spec.get("pad_damping_kNs_per_m", n.pad_damping / KN) * KN,
+        pad_stiffness=spec.get("pad_stiffness_MN_per_m", n.pad_stiffness / mn) * mn,
+        pad_damping=spec.get("pad_damping_kNs_per_m", n.pad_damping / kns) * kns,
         sleeper_mass=spec.get("sleeper_mass_kg", n.sleeper_mass),
-        ballast_stiffness=spec.get("ballast_stiffness_MN_per_m", n.ballast_stiffness / MN) * MN,
-        ballast_damping=spec.get("ballast_damping_kNs_per_m", n.ballast_damping / KN) * KN,
+        ballast_stiffness=spec.get("ballast_stiffness_MN_per_m", n.ballast_stiffness / mn) * mn,
+        ballast_damping=spec.get("ballast_damping_kNs_per_m", n.ballast_damping / kns) * kns,
     )
 
 
@@ -144,7 +154,7 @@ def _most_specific(validator: Any, data: Any) -> Any:
             branches.setdefault(sub.relative_schema_path[0], []).append(sub)
         options = err.schema.get("oneOf") or err.schema.get("anyOf") or []
 
-        def fits(i: int, options: list = options, instance: dict = instance) -> bool:
+        def fits(i: int, options: list[Any] = options, instance: dict[str, Any] = instance) -> bool:
             branch = options[i] if i < len(options) else {}
             return bool(branch.get("required")) and all(k in instance for k in branch["required"])
 
@@ -172,25 +182,26 @@ def parse_case(data: Any, source: str = "<case>") -> Case:
         rail = _rail(data.get("rail"))
         wheel_spec = data.get("wheel", {})
         override = wheel_spec.get("contact_stiffness_MN_per_m")
+        load_kn = wheel_spec.get("static_load_kN", TABLE1["static_load"].nominal / N_PER_KN)
         wheel = Wheel(
-            unsprung_mass=wheel_spec.get("unsprung_mass_kg", 900.0),
-            static_load=wheel_spec.get("static_load_kN", 100.0) * KN,
-            contact_stiffness_override=None if override is None else override * MN,
+            unsprung_mass=wheel_spec.get("unsprung_mass_kg", TABLE1["unsprung_mass"].nominal),
+            static_load=load_kn * N_PER_KN,
+            contact_stiffness_override=None if override is None else override * N_PER_M_PER_MN_PER_M,
         )
         track_spec = data.get("track", {})
         spacing = track_spec.get("sleeper_spacing_m", NOMINAL_SLEEPER_SPACING)
         nominal = _nominal_support(track_spec)
         damping_model = data.get("damping_model", "constant_ratio")
-        speed = data["speed_kmh"] * KMH
+        speed = data["speed_kmh"] * M_PER_S_PER_KMH
         settings = SolverSettings(
-            tolerance=data.get("tolerance", 0.005),
-            harmonics=data.get("harmonics"),
-            method=data.get("method", "structured"),
+            tolerance=data.get("tolerance", DEFAULT_SETTINGS.tolerance),
+            harmonics=data.get("harmonics", DEFAULT_SETTINGS.harmonics),
+            method=data.get("method", DEFAULT_SETTINGS.method),
         )
         section = data.get("section", {"degraded": []})
         if "support_stiffness_MN_per_m" in section:
             stiff = section["support_stiffness_MN_per_m"]
-            supports = tuple(nominal.with_ballast_stiffness(k * MN, damping_model) for k in stiff)
+            supports = tuple(nominal.with_ballast_stiffness(k * N_PER_M_PER_MN_PER_M, damping_model) for k in stiff)
             differ = tuple(i for i, s in enumerate(supports) if s != nominal)
             track = Track(rail, spacing, supports, nominal, differ)
             return Case(track, wheel, speed, settings, damping_model=damping_model)

@@ -19,8 +19,8 @@ Hotspots are ranked 1, 2, ... by descending score, within the whole run (the net
 ``rank``), within their line (``rank_in_line``) and within their track (``rank_in_track``).
 Equal scores are ordered by the hotspot key, so ranks are always 1..n without gaps or ties.
 
-Nothing here touches a database; :mod:`trackdeg.store` applies :func:`rank_hotspots` before
-it writes.
+Nothing here touches a database; :func:`trackdeg.store.write.rank` is the one adapter from a
+run's hotspots and evaluations to :func:`rank_hotspots`, called once per run.
 """
 
 from __future__ import annotations
@@ -31,9 +31,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 from trackdeg.errors import ParameterError
-
-#: Days per year used to turn axle passages per day into passages per year [d/yr].
-DAYS_PER_YEAR = 365
+from trackdeg.units import DAYS_PER_YEAR
 
 
 @dataclass(frozen=True)
@@ -106,7 +104,7 @@ class HotspotScore:
 
 def annual_energy(energy_per_passage_J: float, axles_per_day: float) -> float:
     """Energy per year [J/yr] of ``energy_per_passage_J`` [J] dissipated at every one of
-    ``axles_per_day`` [1/d] axle passages: E * n * 365."""
+    ``axles_per_day`` [1/d] axle passages: E * n * 365 (:data:`trackdeg.units.DAYS_PER_YEAR`)."""
     return energy_per_passage_J * axles_per_day * DAYS_PER_YEAR
 
 

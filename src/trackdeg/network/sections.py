@@ -1,7 +1,7 @@
 """From a measured support-stiffness profile to model sections (pure functions).
 
 Steps, per track and per run of consecutively numbered sleepers (a gap in the numbering
-splits the track; nothing spans a gap):
+splits the track; nothing spans a gap); 1-3 are in :mod:`trackdeg.network.detection`:
 
 1. **Baseline**: a rolling median of the support stiffness over ``±W`` sleepers
    (:data:`DEFAULT_HALF_WINDOW` W = 25, i.e. a 51-sleeper, ~30 m window), truncated at the
@@ -31,7 +31,11 @@ splits the track; nothing spans a gap):
 Support parameters per sleeper: pad stiffness and sleeper mass from the profile's optional
 columns where given, else from the operations file's per-track design columns, else Table 1
 of [1]; ballast damping from ``support_damping_kNs_per_m`` where given, else by the
-constant-ratio model c_b = k_b * 55 kNs/m / 50 MN/m (§3.4 in [1]).
+constant-ratio model c_b = k_b * 55 kNs/m / 50 MN/m (§3.4 in [1],
+:data:`~trackdeg.core.params.BALLAST_DAMPING_RATIO`).
+
+Imports :mod:`trackdeg.core`, the other :mod:`trackdeg.network` modules, numpy and the standard
+library only: no file, no pandas.
 
 References
 ----------
@@ -48,91 +52,67 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
-import pandas as pd
 
-from trackdeg.core.params import NOMINAL_SUPPORT, Rail, Support, Track, Wheel, rail_profile
-from trackdeg.io.problems import SectionError
-from trackdeg.io.readers import BALLAST_DAMPING_RATIO, TrackOperations, TrackProfile, TrafficClass
+from trackdeg.core.params import (
+    BALLAST_DAMPING_RATIO,
+    NOMINAL_SLEEPER_SPACING,
+    NOMINAL_SUPPORT,
+    TABLE1,
+    Rail,
+    Support,
+    Track,
+    Wheel,
+    rail_profile,
+)
+from trackdeg.errors import SectionError
+from trackdeg.network.detection import (
+    DEFAULT_HALF_WINDOW,
+    DEFAULT_MERGE_GAP,
+    DEFAULT_THRESHOLD,
+    detect_hotspots,
+    rolling_median_baseline,
+    stiffness_ratios,
+)
+from trackdeg.network.types import DEFAULT_RAIL_PROFILE, DIRECTIONS, TrackOperations, TrackProfile, TrafficClass
+from trackdeg.units import KMH_PER_M_PER_S, N_PER_M_PER_MN_PER_M
 
-#: Half window W of the rolling-median baseline [sleepers].
-DEFAULT_HALF_WINDOW = 25
-#: r below which a support is degraded [-].
-DEFAULT_THRESHOLD = 0.75
-#: Hotspots separated by at most this many non-degraded sleepers merge [sleepers].
-DEFAULT_MERGE_GAP = 3
+__all__ = [
+    "DEFAULT_HALF_WINDOW",
+    "DEFAULT_MERGE_GAP",
+    "DEFAULT_SPEED",
+    "DEFAULT_THRESHOLD",
+    "DIRECTIONS",
+    "MODES",
+    "Direction",
+    "Hotspot",
+    "LengthsFunction",
+    "Mode",
+    "Section",
+    "TrackAnalysis",
+    "TrackSummary",
+    "analyse_track",
+    "build_sections",
+    "default_lengths",
+    "detect_hotspots",
+    "nominal_support",
+    "rolling_median_baseline",
+    "sleeper_support",
+    "stiffness_ratios",
+    "track_directions",
+]
+
+_TOP_SPEED = TABLE1["speed"].upper
+assert _TOP_SPEED is not None  # Table 1 of [1] gives the top speed
+#: Speed the N1/N3 are chosen for where a track has no traffic: the top speed of Table 1 in [1],
+#: 300 km/h [m/s].
+DEFAULT_SPEED: float = _TOP_SPEED
 
 Mode = Literal["idealised", "measured"]
 Direction = Literal["up", "down", "both"]
 MODES: tuple[str, ...] = ("idealised", "measured")
-DIRECTIONS: tuple[str, ...] = ("up", "down", "both")
 
 #: ``lengths(ratios, speed_m_per_s, wheel, rail, nominal, sleeper_spacing) -> (n1, n3)``.
 LengthsFunction = Callable[[list[float], float, Wheel, Rail, Support, float], tuple[int, int]]
-
-
-# --------------------------------------------------------------------------------------
-# Baseline, ratios, detection
-# --------------------------------------------------------------------------------------
-def rolling_median_baseline(stiffness: np.ndarray, half_window: int = DEFAULT_HALF_WINDOW) -> np.ndarray:
-    """Centred rolling median of ``stiffness`` over ``±half_window`` samples, truncated at the
-    ends (the first value is the median of the first ``half_window + 1``).
-
-    Parameters
-    ----------
-    stiffness : array
-        Support stiffness of consecutive sleepers [any unit, e.g. N/m].
-    half_window : int
-        W [sleepers], >= 1.
-
-    Returns
-    -------
-    ndarray
-        The baseline, same unit and length as ``stiffness``.
-    """
-    if half_window < 1:
-        raise SectionError(f"half_window must be >= 1 sleeper, got {half_window}")
-    k = np.asarray(stiffness, dtype=float)
-    return (pd.Series(k).rolling(2 * half_window + 1, center=True, min_periods=1)
-            .median().to_numpy())
-
-
-def stiffness_ratios(stiffness: np.ndarray, baseline: np.ndarray) -> np.ndarray:
-    """r_i = k_i / baseline_i [-]."""
-    return np.asarray(stiffness, dtype=float) / np.asarray(baseline, dtype=float)
-
-
-def detect_hotspots(ratios: np.ndarray, threshold: float = DEFAULT_THRESHOLD,
-                    merge_gap: int = DEFAULT_MERGE_GAP) -> list[tuple[int, int]]:
-    """Index ranges ``(start, stop)`` (stop exclusive) of the hotspots of one run of
-    consecutive sleepers: runs of ``r < threshold``, merged across at most ``merge_gap``
-    non-degraded sleepers.
-
-    Parameters
-    ----------
-    ratios : array
-        r_i [-] of consecutive sleepers.
-    threshold : float
-        Degraded below this r [-] (0 < threshold <= 1).
-    merge_gap : int
-        Largest number of non-degraded sleepers between two merged hotspots [sleepers], >= 0.
-    """
-    if not 0.0 < threshold <= 1.0:
-        raise SectionError(f"threshold must be in (0, 1], got {threshold}")
-    if merge_gap < 0:
-        raise SectionError(f"merge_gap must be >= 0 sleepers, got {merge_gap}")
-    low = np.asarray(ratios, dtype=float) < threshold
-    if not low.any():
-        return []
-    padded = np.concatenate([[False], low, [False]]).astype(np.int8)
-    d = np.diff(padded)
-    starts, stops = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
-    out: list[tuple[int, int]] = []
-    for a, b in zip(starts.tolist(), stops.tolist(), strict=True):
-        if out and a - out[-1][1] <= merge_gap:
-            out[-1] = (out[-1][0], b)
-        else:
-            out.append((a, b))
-    return out
 
 
 # --------------------------------------------------------------------------------------
@@ -146,7 +126,7 @@ class Hotspot:
     ----------
     line_id, track : str
     start, stop : int
-        Index range in the :class:`~trackdeg.io.readers.TrackProfile` arrays (stop exclusive).
+        Index range in the :class:`~trackdeg.network.types.TrackProfile` arrays (stop exclusive).
     first_sleeper, last_sleeper : int
         Sleeper numbers as in the file (inclusive).
     r : tuple of float
@@ -221,8 +201,7 @@ class TrackSummary:
         """JSON-ready, in file units (MN/m); the keys of ``trackdeg.store``'s track summary."""
         return {"line_id": self.line_id, "track": self.track, "length_m": round(self.length, 3),
                 "n_sleepers": self.n_sleepers,
-                # N/m -> MN/m for the report
-                "stiffness_mean_MN_per_m": round(self.mean_stiffness / 1e6, 4),
+                "stiffness_mean_MN_per_m": round(self.mean_stiffness / N_PER_M_PER_MN_PER_M, 4),
                 "stiffness_cov": round(self.cov, 4),
                 "share_degraded": round(self.share_degraded, 6),
                 "n_hotspots": self.n_hotspots, "n_runs": self.n_runs}
@@ -344,11 +323,11 @@ class Section:
             "r": [round(x, 4) for x in h.r],  # in sleeper order, whatever the direction
             "n1": self.n1, "n3": self.n3,
             "chainage_m": round(h.chainage, 3), "chainage_end_m": round(h.chainage_end, 3),
-            "baseline_MN_per_m": round(h.baseline / 1e6, 4),  # N/m -> MN/m
-            "stiffness_MN_per_m": [round(x / 1e6, 4) for x in h.stiffness],  # N/m -> MN/m
+            "baseline_MN_per_m": round(h.baseline / N_PER_M_PER_MN_PER_M, 4),
+            "stiffness_MN_per_m": [round(x / N_PER_M_PER_MN_PER_M, 4) for x in h.stiffness],
             "min_r": round(h.min_r, 4), "direction": self.direction, "mode": self.mode,
             "traffic": self.traffic,
-            "speed_kmh": None if self.speed is None else round(self.speed * 3.6, 3),  # m/s -> km/h
+            "speed_kmh": None if self.speed is None else round(self.speed * KMH_PER_M_PER_S, 3),
             "n_supports": self.track.n_supports, "n_filled": self.n_filled,
             "rows": list(h.rows), "key": self.key,
         }
@@ -368,7 +347,7 @@ def sleeper_support(profile: TrackProfile, i: int, operations: TrackOperations |
     """The support of sleeper index ``i``: per-sleeper values where the profile gives them,
     else the track's design values, else Table 1 of [1]; ballast stiffness [N/m] measured
     (or ``ballast_stiffness``), ballast damping measured or constant-ratio
-    (c_b = k_b * 55e3 / 50e6 [N s/m])."""
+    (c_b = k_b * :data:`~trackdeg.core.params.BALLAST_DAMPING_RATIO` [N s/m], §3.4 in [1])."""
     pad_k, pad_c, mass = _design(operations)
     if math.isfinite(profile.pad_stiffness[i]):
         pad_k = float(profile.pad_stiffness[i])
@@ -403,11 +382,11 @@ def nominal_support(profile: TrackProfile, hotspot: Hotspot,
 def default_lengths(ratios: list[float], speed_m_per_s: float, wheel: Wheel, rail: Rail,
                     nominal: Support, sleeper_spacing: float) -> tuple[int, int]:
     """N1, N3 [-] from the solver's convergence calibration, cached on a quantised key for
-    networks (:func:`trackdeg.core.model.network_section_lengths`, imported lazily; §3.2 in [1])."""
+    networks (:func:`trackdeg.network.lengths.network_section_lengths`, imported lazily; §3.2 in [1])."""
     try:
-        from trackdeg.core.model import network_section_lengths
+        from trackdeg.network.lengths import network_section_lengths
     except ImportError as err:  # the solver is optional for ingest-only work
-        raise SectionError("N1/N3 need trackdeg.core.model.network_section_lengths, which is not "
+        raise SectionError("N1/N3 need trackdeg.network.lengths.network_section_lengths, which is not "
                            "available; pass n1 and n3 explicitly") from err
     n1, n3 = network_section_lengths(rail, nominal, ratios, wheel, speed_m_per_s,
                                      sleeper_spacing=sleeper_spacing)
@@ -474,11 +453,11 @@ def build_sections(
             analysis, hotspot, mode=mode, direction=d, n1=n1, n3=n3, lengths=lengths,
             operations=operations, traffic=traffic, damping_model=damping_model)]
     profile = analysis.profile
-    rail = operations.rail if operations is not None else rail_profile("54E1")
-    spacing = operations.sleeper_spacing if operations is not None else 0.6
+    rail = operations.rail if operations is not None else rail_profile(DEFAULT_RAIL_PROFILE)
+    spacing = operations.sleeper_spacing if operations is not None else NOMINAL_SLEEPER_SPACING
     if traffic is None and operations is not None and operations.traffic:
         traffic = operations.fastest()
-    speed = traffic.speed if traffic is not None else 300.0 / 3.6  # km/h -> m/s
+    speed = traffic.speed if traffic is not None else DEFAULT_SPEED
     wheel = traffic.wheel if traffic is not None else Wheel()
     nominal = nominal_support(profile, hotspot, operations)
     degraded_idx = list(range(hotspot.start, hotspot.stop))

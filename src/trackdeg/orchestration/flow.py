@@ -1,17 +1,22 @@
-"""The Prefect 3 flow ``rank-network``: thin tasks around :mod:`trackdeg.pipeline.steps`.
+"""The Prefect 3 flow ``rank-network``: thin tasks around :mod:`trackdeg.pipeline.steps`,
+sequenced by the one orchestrator, :func:`trackdeg.pipeline.orchestrator.evaluate_network`.
 
-Tasks, in order:
+The flow builds a :class:`~trackdeg.pipeline.orchestrator.Runner` whose steps are these tasks
+(:func:`flow_runner`) and hands it to ``evaluate_network``, which times the steps, ranks the
+run once and builds the result; nothing is re-sequenced here. Tasks, in the order it calls them:
 
 1. ``ingest-and-map`` — :func:`trackdeg.pipeline.steps.load_and_map` (bad input fails here, before
    anything is written; the N1/N3 calibrations run where the solves run);
 2. ``evaluate`` — :func:`trackdeg.pipeline.steps.evaluate_section`, one task per section x traffic
    class (``task.map``), cached on :func:`trackdeg.pipeline.steps.evaluation_cache_key` (section key
    and model content, traffic class, solver version and settings) with persisted results, so a
-   re-run after a crash reuses every finished solve;
-3. ``store`` — :func:`trackdeg.store.write_run` (one transaction, idempotent by run key),
-   retried 3 times after 1, 2 and 4 s;
-4. ``recordings`` — MCAP and Rerun files, staged in a temporary folder and moved into
-   ``out_dir`` at the end (on Dask, the MCAP file is written on a worker meanwhile);
+   re-run after a crash reuses every finished solve (``evaluate-batch`` above
+   :data:`AUTO_BATCH_THRESHOLD` solves: :func:`trackdeg.pipeline.steps.solve_batch`);
+3. ``store`` — :func:`trackdeg.pipeline.steps.write_store` (one transaction, idempotent by run
+   key), retried 3 times after 1, 2 and 4 s;
+4. ``recordings`` — :func:`trackdeg.pipeline.steps.record_run`: MCAP and Rerun files, staged in a
+   temporary folder and moved into ``out_dir`` at the end (on Dask, the MCAP file is written on a
+   worker meanwhile);
 5. ``artifact`` — a markdown artifact ``hotspot-ranking`` with the top hotspots and the
    per-line summary.
 
@@ -27,12 +32,11 @@ off): :func:`trackdeg.cli.run.configure_prefect_environment` does it for the CLI
 
 from __future__ import annotations
 
-import shutil
+import hashlib
 import time
-from collections.abc import Callable, Sequence
-from datetime import UTC, datetime
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar, cast
 
 from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact
@@ -43,9 +47,13 @@ from prefect.settings import PREFECT_API_URL
 from prefect.task_runners import ThreadPoolTaskRunner
 from prefect.utilities.annotations import quote
 
-from trackdeg.io.readers import TrafficClass
+from trackdeg.network.evaluation import Evaluation
+from trackdeg.network.ranking import HotspotScore
 from trackdeg.network.sections import Section
-from trackdeg.pipeline import steps as pipeline
+from trackdeg.network.types import TrafficClass
+from trackdeg.pipeline import executors, steps
+from trackdeg.pipeline.orchestrator import Runner, evaluate_network
+from trackdeg.pipeline.results import Job, MappedNetwork, NetworkResult, RecordingPaths, StoreInputs
 
 #: Concurrent solves of the default (local) runner. Two threads on two cores: the solver's
 #: numpy kernels release the GIL for part of each solve (measured speed-up in DEPLOYMENT.md).
@@ -57,14 +65,14 @@ AUTO_BATCH_THRESHOLD = 400
 AUTO_BATCH_SIZE = 100
 
 #: The flow's default task runner.
-LOCAL_TASK_RUNNER = ThreadPoolTaskRunner(max_workers=LOCAL_WORKERS)
+LOCAL_TASK_RUNNER: ThreadPoolTaskRunner[Any] = ThreadPoolTaskRunner(max_workers=LOCAL_WORKERS)
 
 #: Key of the markdown artifact.
 ARTIFACT_KEY = "hotspot-ranking"
 
 #: Store write retries and their delays [s].
 STORE_RETRIES = 3
-STORE_RETRY_DELAYS_S = [1, 2, 4]
+STORE_RETRY_DELAYS_S: list[float] = [1, 2, 4]
 
 
 # --------------------------------------------------------------------------------------
@@ -86,22 +94,22 @@ def _report(name: str, value: int) -> None:
 
 
 # --------------------------------------------------------------------------------------
-# Tasks
+# Tasks: each calls one pipeline step function
 # --------------------------------------------------------------------------------------
 def evaluation_task_cache_key(context: TaskRunContext | None, parameters: dict[str, Any]) -> str:
     """Prefect ``cache_key_fn`` of the evaluate task (see :func:`trackdeg.pipeline.steps.evaluation_cache_key`)."""
-    return "evaluate-" + pipeline.evaluation_cache_key(parameters["section"], parameters["traffic"])
+    return "evaluate-" + steps.evaluation_cache_key(parameters["section"], parameters["traffic"])
 
 
 @task(name="ingest-and-map", cache_policy=NO_CACHE)
 def ingest_task(profile: str, operations: str, mapping: dict[str, Any],
-                dask_address: str | None = None) -> pipeline.MappedNetwork:
+                dask_address: str | None = None) -> MappedNetwork:
     """Validate, ingest and map the network (raises InputError on bad files)."""
     logger = get_run_logger()
     # N1/N3 calibrations on the Dask cluster where the solves run, else over the local cores
     # (the flow process's shared pool)
-    mapper = pipeline.dask_mapper(dask_address) if dask_address else pipeline.local_mapper(LOCAL_WORKERS)
-    mapped = pipeline.load_and_map(profile, operations, mapper=mapper, **mapping)
+    mapper = executors.dask_mapper(dask_address) if dask_address else executors.local_mapper(LOCAL_WORKERS)
+    mapped = steps.load_and_map(profile, operations, mapper=mapper, **mapping)
     net = mapped.network
     logger.info("mapped %d track(s), %d profile rows, %d section(s) in %.2f s (+ %.2f s profiles)",
                 len(net.summaries), net.n_rows, len(net.sections), mapped.timings["map_s"],
@@ -113,37 +121,35 @@ def ingest_task(profile: str, operations: str, mapping: dict[str, Any],
 
 @task(name="evaluate", cache_key_fn=evaluation_task_cache_key, persist_result=True,
       task_run_name="evaluate {section.key} {traffic.name}")
-def evaluate_task(section: Section, traffic: TrafficClass) -> pipeline.EvaluationOutcome:
+def evaluate_task(section: Section, traffic: TrafficClass) -> Evaluation:
     """One solve (cached on content; a cached result does not run this body)."""
-    out = pipeline.evaluate_section(section, traffic)
+    out = steps.evaluate_section(section, traffic)
     get_run_logger().debug("solved %s %s in %.3f s", section.key, traffic.name, out.solve_s)
     return out
 
 
 def evaluation_batch_cache_key(context: TaskRunContext | None, parameters: dict[str, Any]) -> str:
     """Prefect ``cache_key_fn`` of the batch task: a hash of its jobs' cache keys, in order."""
-    import hashlib
-
-    keys = "".join(pipeline.evaluation_cache_key(s, t) for s, t in parameters["jobs"])
+    keys = "".join(steps.evaluation_cache_key(s, t) for s, t in parameters["jobs"])
     return "evaluate-batch-" + hashlib.sha256(keys.encode("ascii")).hexdigest()
 
 
 @task(name="evaluate-batch", cache_key_fn=evaluation_batch_cache_key, persist_result=True,
       task_run_name="evaluate-batch from {jobs[0][0].key}")
-def evaluate_batch_task(jobs: list[tuple[Section, TrafficClass]], workers: int = 1) -> list[pipeline.EvaluationOutcome]:
+def evaluate_batch_task(jobs: list[Job], workers: int = 1) -> list[Evaluation]:
     """Several solves in one task run (``batch_size`` > 1: less Prefect overhead per solve on big
     networks; a crash then re-solves whole unfinished batches), over ``workers`` local processes
     (:func:`trackdeg.pipeline.steps.solve_batch`; 1 on Dask workers)."""
-    return pipeline.solve_batch(jobs, workers)
+    return steps.solve_batch(jobs, workers)
 
 
 @task(name="store", retries=STORE_RETRIES, retry_delay_seconds=STORE_RETRY_DELAYS_S, cache_policy=NO_CACHE)
-def store_task(db_url: str | None, inputs: pipeline.StoreInputs) -> Any:
-    """Write the run to the store in one transaction (retried with back-off)."""
+def store_task(db_url: str | None, inputs: StoreInputs, ranking: Sequence[HotspotScore]) -> Any:
+    """Write the run and its ranking to the store in one transaction (retried with back-off)."""
     from trackdeg.io.settings import mask_url, resolve_db_url
 
     t0 = time.perf_counter()
-    outcome = pipeline.write_store(db_url, inputs)
+    outcome = steps.write_store(db_url, inputs, ranking)
     get_run_logger().info("%s run %d (%s...) in %s: %d hotspot(s), %d evaluation(s), %.2f s",
                           "wrote" if outcome.created else "found existing", outcome.run_id,
                           outcome.run_key[:12], mask_url(resolve_db_url(db_url)), len(inputs.hotspots),
@@ -152,25 +158,20 @@ def store_task(db_url: str | None, inputs: pipeline.StoreInputs) -> Any:
 
 
 @task(name="recordings", cache_policy=NO_CACHE)
-def recordings_task(mapped: pipeline.MappedNetwork, outcomes: list[pipeline.EvaluationOutcome],
-                    inputs: pipeline.StoreInputs, run_id: int, run_key: str,
-                    out_dir: str, db_url: str | None, dask_address: str | None = None) -> pipeline.RecordingPaths:
+def recordings_task(mapped: MappedNetwork, evaluations: list[Evaluation], inputs: StoreInputs,
+                    ranking: Sequence[HotspotScore], outcome: Any, out_dir: str, db_url: str | None,
+                    dask_address: str | None = None) -> RecordingPaths:
     """Write ``run-<id>.mcap`` / ``.rrd`` into a staging folder, then move them into ``out_dir``
-    (with ``dask_address``, the MCAP file is written on a worker of that cluster meanwhile)."""
+    (:func:`trackdeg.pipeline.steps.record_run`; with ``dask_address``, the MCAP file is written
+    on a worker of that cluster meanwhile)."""
     t0 = time.perf_counter()
-    staging = pipeline.staging_dir_for(out_dir)
-    try:
-        ids = pipeline.store_hotspot_ids(db_url, run_id)
-        staged = pipeline.build_recordings(mapped, outcomes, inputs, run_id, run_key, staging, ids,
-                                           dask_address=dask_address)
-        paths = pipeline.publish_recordings(staged, out_dir)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
+    paths = steps.record_run(mapped, evaluations, inputs, ranking, outcome, out_dir, db_url,
+                             dask_address=dask_address)
     get_run_logger().info("recordings %s, %s in %.2f s", paths.mcap, paths.rrd, time.perf_counter() - t0)
     return paths
 
 
-def ranking_markdown(result: pipeline.NetworkResult) -> str:
+def ranking_markdown(result: NetworkResult) -> str:
     """The artifact: run identity, timings, the top hotspots and the per-line summary."""
     lines = [f"# Hotspot ranking, run {result.run_id}", "",
              f"run key `{result.run_key[:16]}`, {result.n_sections} section(s), "
@@ -191,14 +192,14 @@ def ranking_markdown(result: pipeline.NetworkResult) -> str:
 
 
 @task(name="artifact", cache_policy=NO_CACHE)
-def artifact_task(result: pipeline.NetworkResult) -> Any:
+def artifact_task(result: NetworkResult) -> Any:
     """Publish :func:`ranking_markdown` as the ``hotspot-ranking`` markdown artifact."""
     return create_markdown_artifact(key=ARTIFACT_KEY, markdown=ranking_markdown(result),
                                     description=f"Top {len(result.ranking)} hotspots of run {result.run_id}")
 
 
 # --------------------------------------------------------------------------------------
-# The flow
+# The solves as tasks: one per job or per batch, on the flow's runner or on Dask
 # --------------------------------------------------------------------------------------
 def _collect(futures: Sequence[PrefectFuture[Any]], sizes: Sequence[int] | None = None) -> list[Any]:
     """The futures' results in order; reports ``sizes[i]`` solves done as future i finishes."""
@@ -208,8 +209,20 @@ def _collect(futures: Sequence[PrefectFuture[Any]], sizes: Sequence[int] | None 
     return [f.result() for f in futures]
 
 
-def _evaluate(jobs: list[tuple[Section, TrafficClass]], dask_address: str | None,
-              batch_size: int | None = None) -> list[pipeline.EvaluationOutcome]:
+def evaluate_jobs(jobs: list[Job], dask_address: str | None = None, batch_size: int | None = None) -> list[Evaluation]:
+    """Every job's evaluation, in order, as ``evaluate`` tasks (or ``evaluate-batch`` tasks of
+    ``batch_size`` jobs; default: 1 up to :data:`AUTO_BATCH_THRESHOLD` jobs, else
+    :data:`AUTO_BATCH_SIZE` on the local runner) on the flow's task runner or, with
+    ``dask_address``, on a ``DaskTaskRunner`` there. Logs the solve rate."""
+    t0 = time.perf_counter()
+    evaluations = _evaluate(jobs, dask_address, batch_size)
+    elapsed = time.perf_counter() - t0
+    get_run_logger().info("evaluated %d section x traffic class(es) in %.2f s (%.1f per s)", len(evaluations),
+                          elapsed, len(evaluations) / max(elapsed, 1e-9))
+    return evaluations
+
+
+def _evaluate(jobs: list[Job], dask_address: str | None, batch_size: int | None = None) -> list[Evaluation]:
     if not jobs:
         return []
     if batch_size is None:
@@ -233,7 +246,7 @@ def _evaluate(jobs: list[tuple[Section, TrafficClass]], dask_address: str | None
 
 def _on_dask(the_task: Any, parameters: list[dict[str, Any]], dask_address: str,
              sizes: Sequence[int] | None = None) -> list[Any]:
-    from prefect_dask import DaskTaskRunner
+    from prefect_dask.task_runners import DaskTaskRunner
 
     if PREFECT_API_URL.value() is None:
         get_run_logger().warning(
@@ -244,12 +257,55 @@ def _on_dask(the_task: Any, parameters: list[dict[str, Any]], dask_address: str,
         return _collect(futures, sizes)
 
 
+# --------------------------------------------------------------------------------------
+# The flow
+# --------------------------------------------------------------------------------------
+T = TypeVar("T")
+
+
+def quoted(value: T) -> T:
+    """``quote(value)``, typed as ``value``: Prefect hands the task the value itself, without
+    introspecting it (deep pipeline objects: ~50 ms per task run otherwise)."""
+    return cast(T, quote(value))
+
+
+def flow_runner(dask_address: str | None = None, batch_size: int | None = None) -> Runner:
+    """The :class:`~trackdeg.pipeline.orchestrator.Runner` of the flow: every step a task
+    above (the deep pipeline objects ``quote``-d: no parameter introspection), the artifact as
+    its report. Call inside the flow."""
+
+    def map_step(profile: str | Path, operations: str | Path, mapping: Mapping[str, Any]) -> MappedNetwork:
+        return ingest_task(str(profile), str(operations), dict(mapping), dask_address)
+
+    def solve_step(jobs: list[Job]) -> list[Evaluation]:
+        return evaluate_jobs(jobs, dask_address, batch_size)
+
+    def store_step(db_url: str | None, inputs: StoreInputs, ranking: Sequence[HotspotScore]) -> Any:
+        return store_task(db_url, quoted(inputs), quoted(ranking))
+
+    def record_step(mapped: MappedNetwork, evaluations: Sequence[Evaluation], inputs: StoreInputs,
+                    ranking: Sequence[HotspotScore], outcome: Any, out_dir: str | Path,
+                    db_url: str | None) -> RecordingPaths:
+        return recordings_task(quoted(mapped), quoted(list(evaluations)), quoted(inputs), quoted(ranking),
+                               quoted(outcome), str(Path(out_dir)), db_url, dask_address)
+
+    def report_step(result: NetworkResult) -> Any:
+        return artifact_task(quoted(result))
+
+    return Runner(map=map_step, solve=solve_step, store=store_step, record=record_step, report=report_step)
+
+
+def _report_total(n: int) -> None:
+    _report("total", n)
+
+
 @flow(name="rank-network", task_runner=LOCAL_TASK_RUNNER, log_prints=False)
 def rank_network(profile: str, operations: str, db_url: str | None = None, out_dir: str = "out",
                  dask_address: str | None = None, mode: str = "idealised", recordings: bool = True,
-                 label: str | None = None, batch_size: int | None = None) -> pipeline.NetworkResult:
+                 label: str | None = None, batch_size: int | None = None) -> NetworkResult:
     """Rank a network's hotspots: ingest and map, evaluate every section x traffic class,
-    store atomically, write the MCAP/Rerun recordings, publish the ranking artifact.
+    store atomically, write the MCAP/Rerun recordings, publish the ranking artifact
+    (:func:`trackdeg.pipeline.orchestrator.evaluate_network` with :func:`flow_runner`).
 
     Parameters
     ----------
@@ -275,32 +331,6 @@ def rank_network(profile: str, operations: str, db_url: str | None = None, out_d
     """
     from trackdeg.io.settings import get_settings
 
-    logger = get_run_logger()
     dask_address = dask_address or get_settings().dask_address
-    started = datetime.now(UTC)
-    t0 = time.perf_counter()
-    mapped = ingest_task(profile, operations, {"mode": mode}, dask_address)
-    jobs = pipeline.evaluation_jobs(mapped)
-    _report("total", len(jobs))
-    t1 = time.perf_counter()
-    outcomes = _evaluate(jobs, dask_address, batch_size)
-    pipeline.release_local_pool()  # its workers' memory is not needed for the store and recordings
-    t2 = time.perf_counter()
-    logger.info("evaluated %d section x traffic class(es) in %.2f s (%.1f per s)", len(outcomes), t2 - t1,
-                len(outcomes) / max(t2 - t1, 1e-9))
-    timings = {**mapped.timings, "solve_s": t2 - t1}
-    inputs = pipeline.assemble_store_inputs(mapped, outcomes, started_at=started, timings=timings, label=label)
-    outcome = store_task(db_url, quote(inputs))
-    t3 = time.perf_counter()
-    timings["store_s"] = t3 - t2
-    paths = None
-    if recordings:
-        paths = recordings_task(quote(mapped), quote(outcomes), quote(inputs), outcome.run_id, outcome.run_key,
-                                str(Path(out_dir)), db_url, dask_address)
-    timings["recordings_s"] = time.perf_counter() - t3
-    timings["total_s"] = time.perf_counter() - t0
-    result = pipeline.NetworkResult(outcome.run_id, outcome.run_key, outcome.created, len(mapped.sections),
-                                    len(outcomes), pipeline.top_hotspots(inputs), paths, timings,
-                                    pipeline.line_summary(inputs))
-    artifact_task(quote(result))
-    return result
+    return evaluate_network(profile, operations, db_url, out_dir, recordings=recordings, label=label,
+                            on_total=_report_total, runner=flow_runner(dask_address, batch_size), mode=mode)

@@ -1,29 +1,39 @@
-"""The ranking pipeline: steps (map, solve, store, record), the one orchestrator
-:func:`evaluate_network`, the executors (local processes, Dask) and the result types.
+"""The ranking pipeline, one module per concern:
 
-Names are loaded on first use, so ``import trackdeg.pipeline.executors`` (the solver CLI's
-process pool) does not import the service stack.
+- :mod:`~trackdeg.pipeline.orchestrator`: the one orchestrator, :func:`evaluate_network`, and
+  its :class:`Runner` (how each step runs);
+- :mod:`~trackdeg.pipeline.steps`: the steps as plain functions (map, solve, store, record);
+- :mod:`~trackdeg.pipeline.results`: what the steps hand each other and the run's result;
+- :mod:`~trackdeg.pipeline.mapping`: files -> per-track summaries and model sections;
+- :mod:`~trackdeg.pipeline.recording_inputs`: the recordings' records from the pipeline's objects;
+- :mod:`~trackdeg.pipeline.executors`: where work runs (process pools, Dask, worker set-up);
+- :mod:`~trackdeg.pipeline.sweep`: speed sweeps of one track (the solver-only ``trackdeg sweep``).
+
+Names are loaded on first use, so ``import trackdeg.pipeline.sweep`` (the solver CLI) does not
+import the service stack.
 """
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from trackdeg._lazy import lazy_exports
 
 _EXPORTS = {
-    "evaluate_network": "trackdeg.pipeline.steps",
+    "evaluate_network": "trackdeg.pipeline.orchestrator",
+    "local_runner": "trackdeg.pipeline.orchestrator",
+    "Runner": "trackdeg.pipeline.orchestrator",
     "load_and_map": "trackdeg.pipeline.steps",
     "evaluate_section": "trackdeg.pipeline.steps",
-    "NetworkResult": "trackdeg.pipeline.steps",
-    "EvaluationOutcome": "trackdeg.pipeline.steps",
-    "MappedNetwork": "trackdeg.pipeline.steps",
+    "evaluation_jobs": "trackdeg.pipeline.steps",
+    "NetworkResult": "trackdeg.pipeline.results",
+    "MappedNetwork": "trackdeg.pipeline.results",
+    "StoreInputs": "trackdeg.pipeline.results",
+    "RecordingPaths": "trackdeg.pipeline.results",
+    "Evaluation": "trackdeg.network.evaluation",
+    "parallel_map": "trackdeg.pipeline.executors",
+    "sweep": "trackdeg.pipeline.sweep",
+    "parse_speeds": "trackdeg.pipeline.sweep",
 }
 
 __all__ = sorted(_EXPORTS)
 
-
-def __getattr__(name: str) -> Any:
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return getattr(importlib.import_module(module), name)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -15,8 +15,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from trackdeg.io.problems import InputError, Problem, ProblemLog
-from trackdeg.io.readers import DEFAULT_CHUNK_ROWS, TrackOperations, TrackProfile, _parse_operations, iter_profile
+from trackdeg.errors import InputError, Problem
+from trackdeg.io.problems import ProblemLog
+from trackdeg.io.readers import DEFAULT_CHUNK_ROWS, iter_profile, parse_operations
 from trackdeg.network.sections import (
     DEFAULT_HALF_WINDOW,
     DEFAULT_MERGE_GAP,
@@ -29,6 +30,7 @@ from trackdeg.network.sections import (
     build_sections,
     track_directions,
 )
+from trackdeg.network.types import TrackOperations, TrackProfile
 
 
 @dataclass(frozen=True)
@@ -115,7 +117,7 @@ def map_network(
     ops_path = Path(operations_path)
     with ops_path.open("rb") as f:
         buf = io.BytesIO(f.read())
-    _, ops_meta, ops_log = _parse_operations(buf, str(ops_path))
+    _, ops_meta, ops_log = parse_operations(buf, str(ops_path))
     operations: dict[tuple[str, str], TrackOperations] = ops_meta["tracks"]
     prof_log = ProblemLog(str(profile_path))
     meta: dict[str, Any] = {}

@@ -2,7 +2,9 @@
 SQLite (default, embedded) or PostgreSQL, with packaged Alembic migrations.
 
 Write API (the pipeline): :func:`write_run` with :class:`RunInput`, :class:`TrackSummaryInput`,
-:class:`HotspotInput`, :class:`EvaluationInput`; returns :class:`RunOutcome`.
+:class:`HotspotInput` and the evaluations (:class:`trackdeg.network.evaluation.Evaluation`, the
+one evaluation type), optionally the run's ranking (:func:`rank`, computed once per run);
+returns :class:`RunOutcome`.
 Read API: :func:`hotspots` (the ``hotspot_ranking`` view as a DataFrame), :func:`runs`,
 :func:`evaluations` (with the per-support profiles on request), :func:`network_hotspots` (the
 ``network_ranking`` view: every track from its latest run, ranked together).
@@ -14,7 +16,7 @@ Every function takes the store URL first; ``None`` means the configured store
 Importing this package imports SQLAlchemy and pandas; the solver never imports it.
 """
 
-from trackdeg.store.errors import (
+from trackdeg.errors import (
     RunNotFoundError,
     StoreConnectionError,
     StoreError,
@@ -23,7 +25,6 @@ from trackdeg.store.errors import (
     StoreURLError,
 )
 from trackdeg.store.inputs import (
-    EvaluationInput,
     HotspotInput,
     RunInput,
     RunOutcome,
@@ -38,14 +39,13 @@ from trackdeg.store.models import (
     NETWORK_RANKING_VIEW,
 )
 from trackdeg.store.read import evaluations, hotspots, network_hotspots, runs
-from trackdeg.store.write import write_run
+from trackdeg.store.write import rank, write_run
 
 __all__ = [
     "HOTSPOT_RANKING_COLUMNS",
     "HOTSPOT_RANKING_VIEW",
     "NETWORK_RANKING_COLUMNS",
     "NETWORK_RANKING_VIEW",
-    "EvaluationInput",
     "HotspotInput",
     "RunInput",
     "RunNotFoundError",
@@ -62,6 +62,7 @@ __all__ = [
     "head_revision",
     "hotspots",
     "network_hotspots",
+    "rank",
     "runs",
     "upgrade",
     "write_run",

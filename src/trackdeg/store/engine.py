@@ -18,8 +18,8 @@ from sqlalchemy.engine import URL, Connection, Engine, make_url
 from sqlalchemy.exc import ArgumentError, DBAPIError, NoSuchModuleError
 from sqlalchemy.pool import NullPool, StaticPool
 
+from trackdeg.errors import StoreConnectionError, StoreSchemaError, StoreURLError
 from trackdeg.io.settings import PASSWORD_MASK, get_settings, mask_url, resolve_db_url
-from trackdeg.store.errors import StoreConnectionError, StoreSchemaError, StoreURLError
 
 #: Database kinds the store supports (SQLAlchemy backend names).
 SUPPORTED_BACKENDS = ("sqlite", "postgresql")

@@ -1,9 +1,13 @@
-"""What the pipeline hands to :func:`trackdeg.store.write_run`: frozen, validated dataclasses.
+"""What the pipeline hands to :func:`trackdeg.store.write_run`: frozen, validated dataclasses
+for the run, its tracks and hotspots; the evaluations are the one evaluation type,
+:class:`trackdeg.network.evaluation.Evaluation`, checked by :func:`validate_evaluation`.
 
 Units are in the field names (see :mod:`trackdeg.store.models`). Sequences (profiles, r
 values) may be given as lists, tuples or numpy arrays; they are stored as tuples of Python
 floats/ints. A non-finite number or an inconsistent length raises :class:`StoreInputError`
 naming the field.
+
+[1] M. Sadri, T. Lu, M. Steenbergen (2019), J. Sound Vib. 455, 203-220.
 """
 
 from __future__ import annotations
@@ -14,11 +18,14 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from trackdeg.store.errors import StoreInputError
+from trackdeg.errors import StoreInputError
+
+if TYPE_CHECKING:
+    from trackdeg.network.evaluation import Evaluation
 
 Direction = Literal["up", "down"]
 
@@ -260,100 +267,35 @@ class HotspotInput:
         return min(self.r_values)
 
 
-@dataclass(frozen=True)
-class EvaluationInput:
-    """One hotspot under one traffic class, with its per-support dissipation profile.
+def validate_evaluation(e: Evaluation) -> None:
+    """The store's checks of one :class:`~trackdeg.network.evaluation.Evaluation`, beyond the
+    evaluation's own (equal array lengths, indices inside the period).
 
-    Energies are per axle passage [J]. The profile lists (``sleepers``, ``chainage_m``,
-    ``energy_J``, ``dd_J``) have one entry per support of the period (N1 + N2 + N3), in the
-    direction of travel.
-
-    Attributes
-    ----------
-    hotspot : str
-        :attr:`HotspotInput.key` of the hotspot.
-    traffic : str
-        Traffic class name (unique per hotspot).
-    speed_kmh, unsprung_mass_kg, wheel_load_kN : float
-        The class's speed [km/h], unsprung mass [kg] and static wheel load [kN].
-    axles_per_day : float
-        Axle passages of this class per day on the hotspot's track [1/d].
-    rms_J : float
-        RMS over the supports of the dissipated energy E_i [J].
-    mdd_J : float
-        Maximum differential dissipation max_i DD_i [J].
-    mdd_index : int
-        Index in the profile lists of the support where the MDD occurs [-].
-    rms_dd_J : float
-        RMS over the supports of DD_i [J].
-    dd_degraded_J : float
-        DD at the degraded support [J].
-    uniform_energy_J : float
-        Energy per support of the uniform (nominal) track [J].
-    converged : bool
-        Whether the solver reached its requested tolerance.
-    achieved_tolerance : float
-        The solver's achieved relative error estimate [-].
-    sleepers : sequence of int
-        Sleeper number of each support, as in the input file.
-    chainage_m : sequence of float
-        Chainage of each support [m].
-    energy_J, dd_J : sequences of float
-        E_i and DD_i = E_{i+1} - E_i of each support [J] (Eq. 45 of the paper, with E_N = E_0:
-        the period repeats, so the last entry is the difference to the next period's first support).
+    The traffic class is a name (the store keys evaluations by hotspot and class); the class's
+    speed [km/h], unsprung mass [kg], wheel load [kN] and axles per day [1/d] are finite and
+    >= 0; the indicators ``rms_J``, ``mdd_J``, ``rms_dd_J``, ``dd_degraded_J`` and
+    ``uniform_energy_J`` [J] and the profiles ``chainage_m`` [m] and ``energy_J`` [J] are finite
+    (so is DD_i = E_{i+1} - E_i, Eq. (45) in [1], stored as ``dd_J`` with N - 1 values); the
+    achieved tolerance is >= 0; the period has at least one support and ``mdd_index`` names one
+    of them. Raises :class:`~trackdeg.errors.StoreInputError` naming the evaluation and field.
     """
-
-    hotspot: str
-    traffic: str
-    speed_kmh: float
-    unsprung_mass_kg: float
-    wheel_load_kN: float
-    axles_per_day: float
-    rms_J: float
-    mdd_J: float
-    mdd_index: int
-    rms_dd_J: float
-    dd_degraded_J: float
-    uniform_energy_J: float
-    converged: bool
-    achieved_tolerance: float
-    sleepers: Ints
-    chainage_m: Floats
-    energy_J: Floats
-    dd_J: Floats
-
-    def __post_init__(self) -> None:
-        owner = f"evaluation {self.hotspot!r}/{self.traffic!r}"
-        for name in ("speed_kmh", "unsprung_mass_kg", "wheel_load_kN", "axles_per_day"):
-            _finite(owner, name, getattr(self, name), minimum=0.0)
-        for name in ("rms_J", "mdd_J", "rms_dd_J", "dd_degraded_J", "uniform_energy_J"):
-            _finite(owner, name, getattr(self, name))
-        _finite(owner, "achieved_tolerance", self.achieved_tolerance, minimum=0.0)
-        sleepers = tuple(int(s) for s in self.sleepers)
-        profiles = {
-            "chainage_m": _floats(owner, "chainage_m", self.chainage_m),
-            "energy_J": _floats(owner, "energy_J", self.energy_J),
-            "dd_J": _floats(owner, "dd_J", self.dd_J),
-        }
-        lengths = {name: len(v) for name, v in profiles.items()} | {"sleepers": len(sleepers)}
-        if len(set(lengths.values())) != 1 or not sleepers:
-            raise StoreInputError(f"{owner}: profile lists must be non-empty and equally long, got {lengths}")
-        if not 0 <= self.mdd_index < len(sleepers):
-            raise StoreInputError(f"{owner}: mdd_index {self.mdd_index} outside the {len(sleepers)} supports")
-        object.__setattr__(self, "sleepers", sleepers)
-        object.__setattr__(self, "converged", bool(self.converged))
-        for name, values in profiles.items():
-            object.__setattr__(self, name, values)
-
-    @property
-    def mdd_sleeper(self) -> int:
-        """Sleeper number (as in the input) where the MDD occurs."""
-        return self.sleepers[self.mdd_index]
-
-    @property
-    def mdd_chainage_m(self) -> float:
-        """Chainage where the MDD occurs [m]."""
-        return self.chainage_m[self.mdd_index]
+    owner = f"evaluation {e.section_key!r}/{e.traffic!r}"
+    if not isinstance(e.traffic, str) or not e.traffic:
+        raise StoreInputError(f"{owner}: traffic must be a traffic class name, got {e.traffic!r}")
+    for name in ("speed_kmh", "unsprung_mass_kg", "wheel_load_kN", "axles_per_day"):
+        _finite(owner, name, float(getattr(e, name)), minimum=0.0)
+    for name in ("rms_J", "mdd_J", "rms_dd_J", "dd_degraded_J", "uniform_energy_J"):
+        _finite(owner, name, float(getattr(e, name)))
+    _finite(owner, "achieved_tolerance", e.achieved_tolerance, minimum=0.0)
+    for name in ("chainage_m", "energy_J"):
+        values = getattr(e, name)
+        if not np.isfinite(values).all():
+            _floats(owner, name, values)  # names the first non-finite entry
+    n = len(e.sleepers)
+    if n == 0:
+        raise StoreInputError(f"{owner}: the profile lists must not be empty")
+    if not 0 <= e.mdd_index < n:
+        raise StoreInputError(f"{owner}: mdd_index {e.mdd_index} outside the {n} supports")
 
 
 @dataclass(frozen=True)

@@ -19,9 +19,9 @@ from alembic.script import ScriptDirectory
 from sqlalchemy import text
 from sqlalchemy.engine import URL, Connection
 
+from trackdeg.errors import StoreSchemaError
 from trackdeg.io.settings import mask_url
 from trackdeg.store.engine import create_store_engine, open_connection
-from trackdeg.store.errors import StoreSchemaError
 
 #: Key of the PostgreSQL advisory lock held while migrating (any constant 64-bit integer).
 MIGRATION_LOCK_KEY = 0x7472_6B64_6567  # "trkdeg"

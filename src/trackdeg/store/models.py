@@ -163,8 +163,10 @@ class EvaluationRow(Base):
 
 
 class EvaluationProfileRow(Base):
-    """The per-support dissipation profile of one evaluation: four JSON lists of equal length
-    N = N1 + N2 + N3 (one entry per support of the period, in the direction of travel)."""
+    """The per-support dissipation profile of one evaluation, four JSON lists in the direction of
+    travel: ``sleeper``, ``chainage_m`` and ``energy_J`` with one entry per support of the period
+    (N = N1 + N2 + N3), ``dd_J`` = DD_i = E_{i+1} - E_i (Eq. (45) of Sadri, Lu & Steenbergen
+    2019) with N - 1 entries (DD_i between supports i and i+1)."""
 
     __tablename__ = "evaluation_profiles"
 

@@ -16,8 +16,8 @@ import pandas as pd
 from sqlalchemy import select, text
 from sqlalchemy.engine import URL, Connection
 
+from trackdeg.errors import RunNotFoundError, StoreQueryError
 from trackdeg.store.engine import create_store_engine, open_connection, parse_url, require_existing_sqlite_file
-from trackdeg.store.errors import RunNotFoundError
 from trackdeg.store.migrate import require_current_schema
 from trackdeg.store.models import (
     HOTSPOT_RANKING_COLUMNS,
@@ -92,17 +92,38 @@ def resolve_run(connection: Connection, run: RunRef) -> int | None:
     )
 
 
-def _ranked(connection: Connection, run_id: int, top: int | None, line: str | None) -> pd.DataFrame:
-    columns = ", ".join(f'"{c}"' for c in HOTSPOT_RANKING_COLUMNS)
-    sql = f"SELECT {columns} FROM {HOTSPOT_RANKING_VIEW} WHERE run_id = :run_id"
-    params: dict[str, Any] = {"run_id": run_id}
+def _check_top(top: int | None) -> None:
+    """:class:`StoreQueryError` unless ``top`` is None or >= 1."""
+    if top is not None and top < 1:
+        raise StoreQueryError(f"top must be >= 1, got {top}")
+
+
+def _view_query(view: str, columns: tuple[str, ...], order: str, *, run_id: int | None = None,
+                line: str | None = None, top: int | None = None) -> tuple[str, dict[str, Any]]:
+    """``(sql, params)`` of the rows of ``view`` (of run ``run_id``, on ``line``), ordered by
+    ``order``, the first ``top`` of them."""
+    names = ", ".join(f'"{c}"' for c in columns)
+    conditions: list[str] = []
+    params: dict[str, Any] = {}
+    if run_id is not None:
+        conditions.append("run_id = :run_id")
+        params["run_id"] = run_id
     if line is not None:
-        sql += " AND line_id = :line"
+        conditions.append("line_id = :line")
         params["line"] = line
-    sql += ' ORDER BY "rank"'
+    sql = f"SELECT {names} FROM {view}"
+    if conditions:
+        sql += " WHERE " + " AND ".join(conditions)
+    sql += f" ORDER BY {order}"
     if top is not None:
         sql += " LIMIT :top"
         params["top"] = int(top)
+    return sql, params
+
+
+def _ranked(connection: Connection, run_id: int, top: int | None, line: str | None) -> pd.DataFrame:
+    sql, params = _view_query(HOTSPOT_RANKING_VIEW, HOTSPOT_RANKING_COLUMNS, '"rank"', run_id=run_id, line=line,
+                              top=top)  # fmt: skip
     rows = connection.execute(text(sql), params).all()
     return pd.DataFrame([tuple(r) for r in rows], columns=list(HOTSPOT_RANKING_COLUMNS))
 
@@ -113,9 +134,9 @@ def hotspots(
     """The ranked hotspots of ``run`` (default: the latest complete run) from the view
     ``hotspot_ranking``, ordered by rank; ``line`` keeps one line only (ranks stay the run's),
     ``top`` the first ``top`` rows. Columns: :data:`HOTSPOT_RANKING_COLUMNS`. Empty (with those
-    columns) if the store holds no complete run."""
-    if top is not None and top < 1:
-        raise ValueError(f"top must be >= 1, got {top}")
+    columns) if the store holds no complete run. :class:`~trackdeg.errors.StoreQueryError` if
+    ``top`` < 1."""
+    _check_top(top)
     with reading(url) as connection:
         run_id = resolve_run(connection, run)
         if run_id is None:
@@ -127,19 +148,10 @@ def network_hotspots(url: str | URL | None, top: int | None = None, line: str | 
     """The network as it stands, from the view ``network_ranking``: every (line, track) taken
     from the latest complete run that assessed it, all ranked together (``network_rank``, then
     the columns of :data:`HOTSPOT_RANKING_COLUMNS`, whose ``rank`` is the rank in its own run).
-    ``line`` keeps one line (network ranks stay), ``top`` the first ``top`` rows."""
-    if top is not None and top < 1:
-        raise ValueError(f"top must be >= 1, got {top}")
-    columns = ", ".join(f'"{c}"' for c in NETWORK_RANKING_COLUMNS)
-    sql = f"SELECT {columns} FROM {NETWORK_RANKING_VIEW}"
-    params: dict[str, Any] = {}
-    if line is not None:
-        sql += " WHERE line_id = :line"
-        params["line"] = line
-    sql += " ORDER BY network_rank"
-    if top is not None:
-        sql += " LIMIT :top"
-        params["top"] = int(top)
+    ``line`` keeps one line (network ranks stay), ``top`` the first ``top`` rows.
+    :class:`~trackdeg.errors.StoreQueryError` if ``top`` < 1."""
+    _check_top(top)
+    sql, params = _view_query(NETWORK_RANKING_VIEW, NETWORK_RANKING_COLUMNS, "network_rank", line=line, top=top)
     with reading(url) as connection:
         rows = connection.execute(text(sql), params).all()
     return pd.DataFrame([tuple(r) for r in rows], columns=list(NETWORK_RANKING_COLUMNS))
@@ -197,6 +209,7 @@ def report_data(url: str | URL | None, run: RunRef = None) -> dict[str, Any]:
                 EvaluationRow.traffic,
                 EvaluationRow.mdd_chainage_m,
                 EvaluationRow.mdd_J,
+                EvaluationRow.mdd_index,
                 EvaluationProfileRow.chainage_m,
                 EvaluationProfileRow.energy_J,
                 EvaluationProfileRow.dd_J,

@@ -8,10 +8,13 @@ Files written into ``out_dir/run-<id>/``:
   share degraded weighted by length);
 - ``hotspots.csv``: the run's rows of the ``hotspot_ranking`` view;
 - ``<line>_<track>.png``: support stiffness along chainage (the stored, possibly decimated
-  profile) above the differential dissipation DD_i of each hotspot's worst traffic class, with
-  the hotspots shaded and labelled with their rank.
+  profile) above the differential dissipation DD_i = E_{i+1} - E_i (Eq. (45) in [1]) of each
+  hotspot's worst traffic class, drawn at the mid chainage of supports i and i+1 and marked at
+  its MDD, with the hotspots shaded and labelled with their rank.
 
 matplotlib runs on the Agg backend (no display needed).
+
+[1] M. Sadri, T. Lu, M. Steenbergen (2019), J. Sound Vib. 455, 203-220.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import re
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 from sqlalchemy.engine import URL
 
@@ -121,9 +125,15 @@ def _chart(track: dict[str, Any], ranked: pd.DataFrame, profiles: dict[int, Any]
             prof = profiles.get(int(h["hotspot_id"]))
             if prof is None:
                 continue
-            x = prof["chainage_m"]
-            ax_d.plot(x, prof["dd_J"], lw=1.0, marker=".", ms=3)
-            ax_d.plot([prof["mdd_chainage_m"]], [prof["mdd_J"]], "rv", ms=5)
+            x = np.asarray(prof["chainage_m"], dtype=float)
+            dd = np.asarray(prof["dd_J"], dtype=float)
+            # DD_i lies between supports i and i+1 (N - 1 values); older stores hold one value
+            # per support (the wrap-around pair E_0 - E_{N-1} last): drawn at the supports
+            at = 0.5 * (x[:-1] + x[1:]) if len(dd) == len(x) - 1 else x
+            ax_d.plot(at, dd, lw=1.0, marker=".", ms=3)
+            i = int(prof["mdd_index"])
+            if 0 <= i < len(dd):
+                ax_d.plot([at[i]], [dd[i]], "rv", ms=5)
             n2 = int(h["n_degraded"])
             n1 = int(h["n1"])
             lo, hi = sorted((x[n1], x[n1 + n2 - 1]))

@@ -1,8 +1,9 @@
 """Writing a run: one transaction, idempotent by run key.
 
-:func:`write_run` validates the inputs, ranks the hotspots (:func:`trackdeg.network.ranking.rank_hotspots`),
-migrates the database if needed, and then writes the run, its tracks, hotspots, evaluations,
-profiles and ranking in ONE transaction:
+:func:`write_run` validates the inputs, takes the run's ranking (given, or computed once with
+:func:`rank`), migrates the database if needed, and then writes the run, its tracks, hotspots,
+evaluations (:class:`trackdeg.network.evaluation.Evaluation`), profiles and ranking in ONE
+transaction:
 
 - **Atomic.** The run row is inserted with status ``writing`` and set to ``complete`` as the
   last statement of the same transaction; other connections see nothing until the commit, and
@@ -16,6 +17,16 @@ profiles and ranking in ONE transaction:
   locking; SQLite: writers queue on the file lock, ``BEGIN IMMEDIATE``). Two writers of the
   same key: the unique constraint on ``runs.run_key`` lets one win; the other gets the winner's
   run with ``created=False``.
+
+**One ranking per run.** :func:`rank` is the one adapter from the store's inputs to
+:func:`trackdeg.network.ranking.rank_hotspots`. The pipeline calls it once per run and passes the
+result to :func:`write_run` (``ranking=``), to its console summary and to the recordings, so all
+of them show the same ranking computed once; :func:`write_run` computes it only when not given.
+
+Stored profiles: ``sleeper``, ``chainage_m`` and ``energy_J`` have one value per support of the
+period (N); ``dd_J`` is DD_i = E_{i+1} - E_i (Eq. (45) in [1]), N - 1 values.
+
+[1] M. Sadri, T. Lu, M. Steenbergen (2019), J. Sound Vib. 455, 203-220.
 """
 
 from __future__ import annotations
@@ -24,23 +35,24 @@ import time
 from collections import Counter
 from collections.abc import Sequence
 from datetime import UTC, datetime
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from sqlalchemy import insert, select, update
 from sqlalchemy.engine import URL, Connection
 from sqlalchemy.exc import IntegrityError
 
+from trackdeg.errors import StoreInputError
+from trackdeg.io.recordings.records import MAX_PROFILE_POINTS, decimate_indices
 from trackdeg.network.ranking import HotspotScore, TrafficLoad, rank_hotspots
 from trackdeg.store.engine import create_store_engine, open_connection
-from trackdeg.store.errors import StoreInputError
 from trackdeg.store.inputs import (
-    EvaluationInput,
     Floats,
     HotspotInput,
     RunInput,
     RunOutcome,
     TrackSummaryInput,
+    validate_evaluation,
 )
 from trackdeg.store.migrate import migrate_connection
 from trackdeg.store.models import (
@@ -54,33 +66,45 @@ from trackdeg.store.models import (
     TrackRow,
 )
 
-#: Longest stiffness profile stored per track [points]; longer ones are decimated.
-MAX_PROFILE_POINTS = 5000
+if TYPE_CHECKING:
+    from trackdeg.network.evaluation import Evaluation
 
 
 def decimate_profile(
     chainage_m: Floats, stiffness: Floats, max_points: int = MAX_PROFILE_POINTS
 ) -> tuple[int, list[float], list[float]]:
-    """``(step, chainage, stiffness)``: the profile itself if it has at most ``max_points``
-    points, else one point per block of ``step`` consecutive sleepers, the block's softest
-    sleeper (minimum stiffness, at its own chainage), so soft spots survive decimation."""
+    """The stored stiffness profile of a track.
+
+    Parameters
+    ----------
+    chainage_m : sequence of float
+        (n,) chainage of each sleeper [m].
+    stiffness : sequence of float
+        (n,) support stiffness of each sleeper [MN/m].
+    max_points : int
+        Most points stored [-].
+
+    Returns
+    -------
+    step, chainage, stiffness : int, list of float, list of float
+        The profile itself (``step`` 1) if it has at most ``max_points`` points, else one
+        point per block of ``step`` consecutive sleepers, the block's softest sleeper at its
+        own chainage (:func:`trackdeg.io.recordings.records.decimate_indices`), so soft spots
+        survive decimation.
+    """
     x = np.asarray(chainage_m, dtype=float)
-    k = np.asarray(stiffness, dtype=float)
-    step = max(1, -(-k.size // max_points))  # ceil(n / max_points)
-    if step == 1:
-        return 1, x.tolist(), k.tolist()
-    # blocks of `step` sleepers (the last one padded with +inf), the softest of each
-    blocks = np.pad(k, (0, -k.size % step), constant_values=np.inf).reshape(-1, step)
-    softest = np.argmin(blocks, axis=1) + step * np.arange(blocks.shape[0])
-    return step, x[softest].tolist(), k[softest].tolist()
+    step, kept = decimate_indices(np.asarray(stiffness, dtype=float), max_points)
+    return step, x[kept].tolist(), np.asarray(stiffness, dtype=float)[kept].tolist()
 
 
 def _check_references(
     tracks: Sequence[TrackSummaryInput],
     hotspots: Sequence[HotspotInput],
-    evaluations: Sequence[EvaluationInput],
+    evaluations: Sequence[Evaluation],
 ) -> None:
-    """:class:`StoreInputError` for duplicates, dangling references and unevaluated hotspots."""
+    """:class:`StoreInputError` for duplicates, dangling references, unevaluated hotspots and
+    evaluations that do not pass :func:`~trackdeg.store.inputs.validate_evaluation` or lie
+    elsewhere than their hotspot (line, track, direction)."""
     track_keys = [(t.line_id, t.track) for t in tracks]
     track_twice = sorted(k for k, n in Counter(track_keys).items() if n > 1)
     if track_twice:
@@ -96,35 +120,78 @@ def _check_references(
                 f"hotspot {h.key!r} lies on track {h.line_id}/{h.track}, which has no "
                 f"TrackSummaryInput; tracks given: {sorted(known_tracks)}"
             )
-    known_hotspots = set(hotspot_keys)
-    seen: set[tuple[str, str]] = set()
+    known_hotspots = {h.key: h for h in hotspots}
+    seen: set[tuple[str, str | None]] = set()
     for e in evaluations:
-        if e.hotspot not in known_hotspots:
-            raise StoreInputError(f"evaluation {e.traffic!r} of unknown hotspot {e.hotspot!r}")
-        if (e.hotspot, e.traffic) in seen:
-            raise StoreInputError(f"hotspot {e.hotspot!r} evaluated twice for traffic {e.traffic!r}")
-        seen.add((e.hotspot, e.traffic))
+        hotspot = known_hotspots.get(e.section_key)
+        if hotspot is None:
+            raise StoreInputError(f"evaluation {e.traffic!r} of unknown hotspot {e.section_key!r}")
+        validate_evaluation(e)
+        if (e.line_id, e.track, e.direction) != (hotspot.line_id, hotspot.track, hotspot.direction):
+            raise StoreInputError(
+                f"evaluation {e.section_key!r}/{e.traffic!r} lies on {e.line_id}/{e.track} ({e.direction}), "
+                f"its hotspot on {hotspot.line_id}/{hotspot.track} ({hotspot.direction})"
+            )
+        if (e.section_key, e.traffic) in seen:
+            raise StoreInputError(f"hotspot {e.section_key!r} evaluated twice for traffic {e.traffic!r}")
+        seen.add((e.section_key, e.traffic))
     evaluated = {h for h, _ in seen}
-    missing = sorted(known_hotspots - evaluated)
+    missing = sorted(set(known_hotspots) - evaluated)
     if missing:
         raise StoreInputError(f"hotspots without any evaluation: {missing[:10]}")
 
 
-def rank(hotspots: Sequence[HotspotInput], evaluations: Sequence[EvaluationInput]) -> list[HotspotScore]:
-    """The ranking of the run's hotspots (:func:`trackdeg.network.ranking.rank_hotspots`)."""
+def rank(hotspots: Sequence[HotspotInput], evaluations: Sequence[Evaluation]) -> list[HotspotScore]:
+    """The ranking of a run's hotspots: the one adapter from the store's inputs to
+    :func:`trackdeg.network.ranking.rank_hotspots`.
+
+    Parameters
+    ----------
+    hotspots : sequence of HotspotInput
+        The run's hotspots (their line and track place the evaluations).
+    evaluations : sequence of Evaluation
+        Every evaluation of those hotspots (``section_key`` = :attr:`HotspotInput.key`); its
+        ``mdd_J``, ``rms_dd_J`` [J per axle passage] and ``axles_per_day`` [1/d] are used.
+
+    Returns
+    -------
+    list of HotspotScore
+        One score per evaluated hotspot, by rank (score = sum over classes of MDD x axles per
+        day x 365 [J/yr]; see :mod:`trackdeg.network.ranking`).
+
+    Raises
+    ------
+    trackdeg.errors.StoreInputError
+        If an evaluation names an unknown hotspot.
+    """
     where = {h.key: (h.line_id, h.track) for h in hotspots}
+    missing = sorted({e.section_key for e in evaluations} - set(where))
+    if missing:
+        raise StoreInputError(f"evaluations of unknown hotspots: {missing[:10]}")
     return rank_hotspots(
         TrafficLoad(
-            hotspot=e.hotspot,
-            line_id=where[e.hotspot][0],
-            track=where[e.hotspot][1],
-            traffic=e.traffic,
-            mdd_J=e.mdd_J,
-            rms_dd_J=e.rms_dd_J,
-            axles_per_day=e.axles_per_day,
+            hotspot=e.section_key,
+            line_id=where[e.section_key][0],
+            track=where[e.section_key][1],
+            traffic=str(e.traffic),
+            mdd_J=float(e.mdd_J),
+            rms_dd_J=float(e.rms_dd_J),
+            axles_per_day=float(e.axles_per_day),
         )
         for e in evaluations
     )
+
+
+def _check_ranking(hotspots: Sequence[HotspotInput], ranking: Sequence[HotspotScore]) -> None:
+    """:class:`StoreInputError` unless ``ranking`` ranks every hotspot once, 1..n."""
+    keys = sorted(h.key for h in hotspots)
+    if sorted(s.hotspot for s in ranking) != keys:
+        raise StoreInputError(
+            f"the ranking names {len(ranking)} hotspots, not the run's {len(keys)} (each once); "
+            "pass the ranking of these inputs (trackdeg.store.write.rank) or none"
+        )
+    if sorted(s.rank for s in ranking) != list(range(1, len(keys) + 1)):
+        raise StoreInputError("the ranking's ranks are not 1..n")
 
 
 def _existing_run(connection: Connection, run_key: str) -> int | None:
@@ -136,16 +203,35 @@ def write_run(
     run: RunInput,
     tracks: Sequence[TrackSummaryInput],
     hotspots: Sequence[HotspotInput],
-    evaluations: Sequence[EvaluationInput],
+    evaluations: Sequence[Evaluation],
+    *,
+    ranking: Sequence[HotspotScore] | None = None,
 ) -> RunOutcome:
     """Write one complete run to the store at ``url`` (see the module docstring for the
     atomicity, idempotency and concurrency rules); migrates the schema first if needed.
+
+    Parameters
+    ----------
+    url : str or URL or None
+        The store (``None``: the configured one, :func:`trackdeg.io.settings.resolve_db_url`).
+    run, tracks, hotspots
+        The run's identity, tracks and hotspots (:mod:`trackdeg.store.inputs`).
+    evaluations : sequence of Evaluation
+        Every evaluation of the hotspots, one per hotspot and traffic class.
+    ranking : sequence of HotspotScore, optional
+        The run's ranking, :func:`rank` ``(hotspots, evaluations)``. The pipeline computes it
+        once per run and passes it here (and to its summary and recordings); ``None`` computes
+        it here.
 
     Raises :class:`StoreInputError` for inconsistent inputs (before touching the database),
     :class:`StoreURLError` / :class:`StoreConnectionError` for a bad or unreachable database.
     """
     _check_references(tracks, hotspots, evaluations)
-    scores = rank(hotspots, evaluations)
+    if ranking is None:
+        scores = rank(hotspots, evaluations)
+    else:
+        scores = list(ranking)
+        _check_ranking(hotspots, scores)
     run_key = run.run_key
     with open_connection(create_store_engine(url, write=True)) as connection:
         migrate_connection(connection)
@@ -171,7 +257,7 @@ def _write_all(
     run_key: str,
     tracks: Sequence[TrackSummaryInput],
     hotspots: Sequence[HotspotInput],
-    evaluations: Sequence[EvaluationInput],
+    evaluations: Sequence[Evaluation],
     scores: Sequence[HotspotScore],
 ) -> int:
     """Every insert of one run, inside the caller's transaction; returns the run id."""
@@ -277,30 +363,27 @@ def _insert_hotspots(
     return {h.key: i for h, i in zip(hotspots, ids, strict=True)}
 
 
+#: The float columns of ``evaluations`` taken as they are from :class:`Evaluation`.
+_FLOAT_COLUMNS = ("speed_kmh", "unsprung_mass_kg", "wheel_load_kN", "axles_per_day", "rms_J", "mdd_J", "rms_dd_J",
+                  "dd_degraded_J", "uniform_energy_J")  # fmt: skip
+
+
 def _insert_evaluations(
     connection: Connection,
     run_id: int,
     hotspot_ids: dict[str, int],
-    evaluations: Sequence[EvaluationInput],
+    evaluations: Sequence[Evaluation],
 ) -> None:
     rows = [
         {
             "run_id": run_id,
-            "hotspot_id": hotspot_ids[e.hotspot],
+            "hotspot_id": hotspot_ids[e.section_key],
             "traffic": e.traffic,
-            "speed_kmh": e.speed_kmh,
-            "unsprung_mass_kg": e.unsprung_mass_kg,
-            "wheel_load_kN": e.wheel_load_kN,
-            "axles_per_day": e.axles_per_day,
-            "rms_J": e.rms_J,
-            "mdd_J": e.mdd_J,
-            "mdd_index": e.mdd_index,
+            **{name: float(getattr(e, name)) for name in _FLOAT_COLUMNS},
+            "mdd_index": int(e.mdd_index),
             "mdd_sleeper": e.mdd_sleeper,
             "mdd_chainage_m": e.mdd_chainage_m,
-            "rms_dd_J": e.rms_dd_J,
-            "dd_degraded_J": e.dd_degraded_J,
-            "uniform_energy_J": e.uniform_energy_J,
-            "converged": e.converged,
+            "converged": bool(e.converged),
             "achieved_tolerance": e.achieved_tolerance,
         }
         for e in evaluations
@@ -309,10 +392,10 @@ def _insert_evaluations(
     profiles = [
         {
             "evaluation_id": i,
-            "sleeper": list(e.sleepers),
-            "chainage_m": list(e.chainage_m),
-            "energy_J": list(e.energy_J),
-            "dd_J": list(e.dd_J),
+            "sleeper": e.sleepers.tolist(),
+            "chainage_m": e.chainage_m.tolist(),
+            "energy_J": e.energy_J.tolist(),
+            "dd_J": e.dd_J.tolist(),  # DD_i = E_{i+1} - E_i (Eq. 45), N - 1 values
         }
         for e, i in zip(evaluations, ids, strict=True)
     ]

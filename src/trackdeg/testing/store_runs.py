@@ -1,12 +1,16 @@
 """Synthetic but physically plausible store inputs, for tests and benchmarks (no solver).
 
-Each track is a run of sleepers at 0.6 m on the nominal support of Table 1 in [1]
-(k_p = 200 MN/m in series with k_b = 50 MN/m: 40 MN/m) with a few percent of scatter; a hotspot
-is N2 consecutive sleepers whose ballast stiffness is scaled by r < 1. The dissipation profile
-of an evaluation rises on the degraded supports (more for smaller r) with its maximum at the
-entry of the degraded zone, as in Fig. 9 of [1]; its level scales with speed, wheel load and
+Each track is a run of sleepers at the nominal spacing of Table 1 in [1] (0.6 m) on the nominal
+support (k_p = 200 MN/m in series with k_b = 50 MN/m: 40 MN/m) with a few percent of scatter; a
+hotspot is N2 consecutive sleepers whose ballast stiffness is scaled by r < 1. The dissipation
+profile of an evaluation rises on the degraded supports (more for smaller r) with its maximum at
+the entry of the degraded zone, as in Fig. 9 of [1]; its level scales with speed, wheel load and
 unsprung mass. The numbers are not solver output: they exercise the store with the right
-shapes, magnitudes and relations (MDD = max DD_i, DD_i = E_i - E_uniform, RMS definitions).
+shapes, magnitudes and relations: the evaluations are
+:class:`~trackdeg.network.evaluation.Evaluation` objects whose indicators are those of §3.3 in
+[1] computed from E_i by :func:`trackdeg.core.indicators.indicators` (DD_i = E_{i+1} - E_i,
+Eq. (45); MDD = max |DD_i|, Eq. (44); RMS and RMS(DD), Eqs. (43), (46)). The store keeps no time
+histories, so the evaluations carry none (empty arrays).
 
 .. [1] M. Sadri, T. Lu, M. Steenbergen (2019), J. Sound Vib. 455, 203-220.
 """
@@ -20,11 +24,16 @@ from typing import Any
 
 import numpy as np
 
-from trackdeg.store.inputs import EvaluationInput, HotspotInput, RunInput, TrackSummaryInput
+from trackdeg.core.indicators import indicators
+from trackdeg.core.params import NOMINAL_SLEEPER_SPACING, NOMINAL_SUPPORT, TABLE1
+from trackdeg.network.evaluation import Evaluation
+from trackdeg.store.inputs import HotspotInput, RunInput, TrackSummaryInput
+from trackdeg.units import N_PER_KN, N_PER_M_PER_MN_PER_M
 
-SLEEPER_SPACING_M = 0.6
-PAD_STIFFNESS_MN_PER_M = 200.0
-BALLAST_STIFFNESS_MN_PER_M = 50.0
+#: Sleeper spacing [m] and the nominal pad and ballast stiffness [MN/m] (Table 1 in [1]).
+SLEEPER_SPACING_M = NOMINAL_SLEEPER_SPACING
+PAD_STIFFNESS_MN_PER_M = NOMINAL_SUPPORT.pad_stiffness / N_PER_M_PER_MN_PER_M  # N/m -> MN/m
+BALLAST_STIFFNESS_MN_PER_M = NOMINAL_SUPPORT.ballast_stiffness / N_PER_M_PER_MN_PER_M  # N/m -> MN/m
 
 
 @dataclass(frozen=True)
@@ -53,7 +62,7 @@ class SyntheticRun:
     run: RunInput
     tracks: list[TrackSummaryInput]
     hotspots: list[HotspotInput]
-    evaluations: list[EvaluationInput]
+    evaluations: list[Evaluation]
 
 
 def support_stiffness(ballast_ratio: np.ndarray | float) -> np.ndarray:
@@ -62,13 +71,22 @@ def support_stiffness(ballast_ratio: np.ndarray | float) -> np.ndarray:
     return PAD_STIFFNESS_MN_PER_M * kb / (PAD_STIFFNESS_MN_PER_M + kb)
 
 
+#: The synthetic uniform-track energy: ``UNIFORM_ENERGY_J`` per support and axle passage at
+#: ``REFERENCE_SPEED_KMH`` with the nominal wheel of Table 1 in [1] (Q = 100 kN, 900 kg).
+UNIFORM_ENERGY_J = 0.5
+REFERENCE_SPEED_KMH = 100.0
+_NOMINAL_WHEEL_LOAD_KN = TABLE1["static_load"].nominal / N_PER_KN  # N -> kN
+_NOMINAL_UNSPRUNG_MASS_KG = TABLE1["unsprung_mass"].nominal
+
+
 def _uniform_energy(traffic: TrafficClass) -> float:
-    """Energy per support per axle passage on the uniform track [J] (plausible scaling)."""
-    return (
-        0.5
-        * (traffic.speed_kmh / 100.0) ** 1.5
-        * (traffic.wheel_load_kN / 100.0) ** 2
-        * (traffic.unsprung_mass_kg / 900.0) ** 0.5
+    """Energy per support per axle passage on the uniform track [J] (plausible scaling:
+    speed^1.5, load^2, mass^0.5)."""
+    return float(
+        UNIFORM_ENERGY_J
+        * (traffic.speed_kmh / REFERENCE_SPEED_KMH) ** 1.5
+        * (traffic.wheel_load_kN / _NOMINAL_WHEEL_LOAD_KN) ** 2
+        * (traffic.unsprung_mass_kg / _NOMINAL_UNSPRUNG_MASS_KG) ** 0.5
     )
 
 
@@ -90,7 +108,7 @@ def synthetic_run(
     rng = np.random.default_rng(seed)
     tracks: list[TrackSummaryInput] = []
     hotspots: list[HotspotInput] = []
-    evaluations: list[EvaluationInput] = []
+    evaluations: list[Evaluation] = []
     nominal = float(support_stiffness(1.0))
     for li in range(lines):
         line_id = f"L{li + 1:03d}"
@@ -110,24 +128,23 @@ def synthetic_run(
                 baseline = float(np.mean(support_stiffness(ratio[slot - n1 : slot])))
                 numbers = first_number + np.arange(slot - n1, slot + n2 + n3)
                 chainage = start_chainage + SLEEPER_SPACING_M * (numbers - first_number)
-                hotspots.append(
-                    HotspotInput(
-                        key=key,
-                        line_id=line_id,
-                        track=track,
-                        first_sleeper=int(numbers[n1]),
-                        last_sleeper=int(numbers[n1 + n2 - 1]),
-                        chainage_m=float(chainage[n1]),
-                        n1=n1,
-                        n2=n2,
-                        n3=n3,
-                        r_values=r,
-                        baseline_stiffness_MN_per_m=baseline,
-                        direction="up" if ti % 2 == 0 else "down",
-                    )
+                hotspot = HotspotInput(
+                    key=key,
+                    line_id=line_id,
+                    track=track,
+                    first_sleeper=int(numbers[n1]),
+                    last_sleeper=int(numbers[n1 + n2 - 1]),
+                    chainage_m=float(chainage[n1]),
+                    n1=n1,
+                    n2=n2,
+                    n3=n3,
+                    r_values=r,
+                    baseline_stiffness_MN_per_m=baseline,
+                    direction="up" if ti % 2 == 0 else "down",
                 )
+                hotspots.append(hotspot)
                 for cls in traffic:
-                    evaluations.append(_evaluation(key, cls, r, n1, n3, numbers, chainage, rng))
+                    evaluations.append(_evaluation(hotspot, cls, r, numbers, chainage, rng))
             chainage_all = start_chainage + SLEEPER_SPACING_M * np.arange(sleepers_per_track)
             tracks.append(
                 TrackSummaryInput.from_profile(
@@ -154,17 +171,16 @@ def synthetic_run(
 
 
 def _evaluation(
-    key: str,
+    hotspot: HotspotInput,
     cls: TrafficClass,
     r: np.ndarray,
-    n1: int,
-    n3: int,
     numbers: np.ndarray,
     chainage: np.ndarray,
     rng: np.random.Generator,
-) -> EvaluationInput:
-    """A plausible dissipation profile of one hotspot under one class."""
-    n2 = len(r)
+) -> Evaluation:
+    """A plausible dissipation profile of one hotspot under one class, with the §3.3
+    indicators of [1] computed from it."""
+    n1, n2, n3 = hotspot.n1, hotspot.n2, hotspot.n3
     e_uniform = _uniform_energy(cls)
     excess = np.zeros(n1 + n2 + n3)
     excess[n1 : n1 + n2] = 0.8 * (1.0 / r - 1.0)  # softer supports dissipate more
@@ -172,27 +188,37 @@ def _evaluation(
     excess[n1 - 1] = -0.1  # the stiff support before it unloads a little
     excess[n1 + n2 : n1 + n2 + 3] = 0.1 * np.exp(-np.arange(3))  # decay behind the zone
     energy = e_uniform * (1.0 + excess + rng.normal(0.0, 0.002, excess.size))
-    dd = energy - e_uniform
-    i_max = int(np.argmax(dd))
-    return EvaluationInput(
-        hotspot=key,
+    dd, mdd, mdd_index, rms, rms_dd = indicators(energy)
+    empty = np.zeros(0)
+    return Evaluation(
+        section_key=hotspot.key,
+        line_id=hotspot.line_id,
+        track=hotspot.track,
+        direction=hotspot.direction,
+        first_sleeper=hotspot.first_sleeper,
+        last_sleeper=hotspot.last_sleeper,
         traffic=cls.name,
         speed_kmh=cls.speed_kmh,
         unsprung_mass_kg=cls.unsprung_mass_kg,
         wheel_load_kN=cls.wheel_load_kN,
         axles_per_day=cls.axles_per_day,
-        rms_J=float(np.sqrt(np.mean(energy**2))),
-        mdd_J=float(dd[i_max]),
-        mdd_index=i_max,
-        rms_dd_J=float(np.sqrt(np.mean(dd**2))),
-        dd_degraded_J=float(dd[n1]),
+        rms_J=rms,
+        mdd_J=mdd,
+        mdd_index=mdd_index,
+        rms_dd_J=rms_dd,
+        dd_degraded_J=float(dd[n1 + n2 - 1]),  # between the last degraded support and the next
         uniform_energy_J=e_uniform,
         converged=True,
-        achieved_tolerance=float(rng.uniform(1e-6, 5e-5)),
+        error_estimate=float(rng.uniform(1e-6, 5e-5)),
         sleepers=numbers,
         chainage_m=chainage,
         energy_J=energy,
-        dd_J=dd,
+        contact_force_time_s=empty,
+        contact_force_N=empty,
+        history_time_s=empty,
+        rail_displacement_m=empty,
+        sleeper_displacement_m=empty,
+        degraded_index=n1 + int(np.argmin(r)),  # the softest degraded support
     )
 
 

@@ -35,7 +35,9 @@ import numpy as np
 import pandas as pd
 from scipy.signal import lfilter
 
+from trackdeg.core.params import NOMINAL_SLEEPER_SPACING
 from trackdeg.errors import ParameterError
+from trackdeg.units import M_PER_KM
 
 #: Subgrade classes: (name, lowest, highest baseline ballast stiffness [MN/m]).
 ZONE_CLASSES: tuple[tuple[str, float, float], ...] = (
@@ -82,7 +84,7 @@ def _lognormal_sigma(cov: float) -> float:
 
 def _layout(km: float, rng: np.random.Generator) -> list[dict[str, Any]]:
     """Lines and tracks with their lengths [m] so that the track lengths sum to ``km``."""
-    total = km * 1000.0
+    total = km * M_PER_KM  # km -> m
     n_lines = max(2, math.ceil(km / 40.0))
     double = [i == 0 or rng.random() < 0.6 for i in range(n_lines)]
     weights = rng.uniform(0.5, 1.5, n_lines) * np.where(double, 2.0, 1.0)
@@ -90,7 +92,7 @@ def _layout(km: float, rng: np.random.Generator) -> list[dict[str, Any]]:
     tracks = []
     for i in range(n_lines):
         line = f"L{i + 1:03d}"
-        spacing = 0.6 if i % 3 != 2 else 0.65
+        spacing = NOMINAL_SLEEPER_SPACING if i % 3 != 2 else 0.65
         hs = i % 2 == 0
         start = float(rng.integers(0, 200)) * 100.0
         names = ["1", "2"] if double[i] else ["1"]
@@ -146,7 +148,7 @@ def _track(spec: dict[str, Any], rng: np.random.Generator) -> tuple[pd.DataFrame
     k_meas = field * np.exp(s_sc * rng.standard_normal(n) - 0.5 * s_sc**2)
     # hotspots
     hotspots = []
-    n_hot = rng.poisson(HOTSPOTS_PER_KM * n * spacing / 1000.0)
+    n_hot = rng.poisson(HOTSPOTS_PER_KM * n * spacing / M_PER_KM)  # track length m -> km
     blocked = np.zeros(n, dtype=bool)
     blocked[:HOTSPOT_CLEARANCE] = True
     blocked[n - HOTSPOT_CLEARANCE:] = True
@@ -210,14 +212,14 @@ def _operations(tracks: list[dict[str, Any]]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _generate(km: float, seed: int) -> Iterator[tuple[pd.DataFrame, dict[str, Any]] | list[dict[str, Any]]]:
+def _generate(km: float, seed: int) -> tuple[list[dict[str, Any]], Iterator[tuple[pd.DataFrame, dict[str, Any]]]]:
+    """The layout of the tracks, and an iterator over each track's (profile rows, truth) in
+    layout order (generated lazily, one track at a time, from one random stream)."""
     if not (math.isfinite(km) and km > 0):
         raise ParameterError("km", f"must be a finite number > 0, got {km!r}")
     rng = np.random.default_rng(seed)
     tracks = _layout(km, rng)
-    yield tracks
-    for spec in tracks:
-        yield _track(spec, rng)
+    return tracks, (_track(spec, rng) for spec in tracks)
 
 
 def _truth(km: float, seed: int, truths: list[dict[str, Any]]) -> dict[str, Any]:
@@ -233,12 +235,9 @@ def _truth(km: float, seed: int, truths: list[dict[str, Any]]) -> dict[str, Any]
 def synthesize_network(km: float, seed: int = 0) -> SyntheticNetwork:
     """A synthetic network of ``km`` track-kilometres [km] (sum over all tracks), from
     ``seed``; ~1 667 rows per km at 0.6 m sleeper spacing."""
-    gen = _generate(km, seed)
-    tracks = next(gen)
-    assert isinstance(tracks, list)
+    tracks, per_track = _generate(km, seed)
     profiles, truths = [], []
-    for item in gen:
-        prof, truth = item  # type: ignore[misc]
+    for prof, truth in per_track:
         profiles.append(prof)
         truths.append(truth)
     return SyntheticNetwork(pd.concat(profiles, ignore_index=True), _operations(tracks),
@@ -252,13 +251,10 @@ def write_network(outdir: str | Path, km: float, seed: int = 0) -> dict[str, Pat
     out.mkdir(parents=True, exist_ok=True)
     paths = {"profile": out / "profile.csv", "operations": out / "operations.csv",
              "truth": out / "truth.json"}
-    gen = _generate(km, seed)
-    tracks = next(gen)
-    assert isinstance(tracks, list)
+    tracks, per_track = _generate(km, seed)
     truths = []
     with paths["profile"].open("w", encoding="utf-8", newline="") as f:
-        for k, item in enumerate(gen):
-            prof, truth = item  # type: ignore[misc]
+        for k, (prof, truth) in enumerate(per_track):
             prof.to_csv(f, index=False, header=k == 0, lineterminator="\n")
             truths.append(truth)
     _operations(tracks).to_csv(paths["operations"], index=False, lineterminator="\n")

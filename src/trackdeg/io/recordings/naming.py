@@ -1,0 +1,130 @@
+"""Names of the recordings: file names, and the safe path parts of topics and entity paths.
+
+``line_id`` and ``track`` come from the input files. They appear unchanged inside messages, but
+in MCAP topics, Rerun entity paths and file names only through :func:`safe_name`; distinct ids
+that give one safe name in a run are told apart by :func:`unique_names`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import unicodedata
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from trackdeg.io.recordings.records import TrackRecord, evaluation_group
+
+if TYPE_CHECKING:
+    from trackdeg.network.evaluation import Evaluation
+
+#: Longest :func:`safe_name` result (longer names are cut and end in a hash of the original).
+SAFE_NAME_MAX_LENGTH = 64
+
+_UNSAFE_RUN = re.compile(r"[^\w.\-]+")  # anything but unicode letters, digits, _, ., -
+_WINDOWS_RESERVED = {"CON", "PRN", "AUX", "NUL", *(f"COM{i}" for i in range(1, 10)), *(f"LPT{i}" for i in range(1, 10))}
+
+
+def safe_name(text: object, max_length: int = SAFE_NAME_MAX_LENGTH) -> str:
+    """A readable name that is safe as one file-name part, MCAP topic level and Rerun entity-path part.
+
+    Path separators, control characters, whitespace and other punctuation become ``_`` (runs
+    collapsed); ``..`` collapses to ``.``; leading/trailing ``._-`` are stripped; letters of any
+    script are kept (NFC-normalised). Empty results become ``unnamed``; Windows device names get
+    a trailing ``_``; names longer than ``max_length`` are cut and end in ``-`` + 8 hex digits of
+    the original's SHA-1, so distinct long names stay distinct.
+
+    Examples: ``"../../etc"`` -> ``"etc"``, ``"A/B"`` -> ``"A_B"``, ``"ü ñ"`` -> ``"ü_ñ"``,
+    ``""`` -> ``"unnamed"``. Different inputs can give one name (``"A/B"``, ``"A B"``); the writers
+    disambiguate such collisions within a run (:func:`unique_names`).
+    """
+    original = str(text)
+    s = unicodedata.normalize("NFC", original)
+    s = "".join(ch if ch.isprintable() else " " for ch in s)
+    s = _UNSAFE_RUN.sub("_", s)
+    s = re.sub(r"\.{2,}", ".", s)
+    s = re.sub(r"_{2,}", "_", s).strip("._-")
+    s = re.sub(r"_?\._?", ".", s) if "." in s else s
+    if not s:
+        s = "unnamed"
+    if s.split(".")[0].upper() in _WINDOWS_RESERVED:
+        s += "_"
+    if len(s) > max_length:
+        digest = hashlib.sha1(original.encode("utf-8")).hexdigest()[:8]
+        s = s[: max(1, max_length - 9)].rstrip("._-") + "-" + digest
+    return s
+
+
+def unique_names(originals: Iterable[str]) -> dict[str, str]:
+    """``original -> safe_name(original)``, with ``-<sha1[:6]>`` appended where distinct originals collide."""
+    groups: dict[str, list[str]] = {}
+    for original in dict.fromkeys(originals):
+        groups.setdefault(safe_name(original), []).append(original)
+    out: dict[str, str] = {}
+    for name, members in groups.items():
+        for original in members:
+            suffix = hashlib.sha1(original.encode("utf-8")).hexdigest()[:6]
+            out[original] = name if len(members) == 1 else f"{name}-{suffix}"
+    return out
+
+
+@dataclass(frozen=True)
+class RecordingNames:
+    """Safe path parts of a run's tracks and evaluations (one set for both files).
+
+    Attributes
+    ----------
+    line : dict
+        line_id -> its unique safe name.
+    track : dict
+        (line_id, track) -> the track's unique safe name within its line.
+    label : dict
+        ``id(evaluation)`` -> ``<group>_<speed>kmh``, unique within its hotspot.
+    group : dict
+        ``id(evaluation)`` -> ``<direction>_<traffic>``, unique within its hotspot.
+    """
+
+    line: dict[str, str]
+    track: dict[tuple[str, str], str]
+    label: dict[int, str]
+    group: dict[int, str]
+
+    @classmethod
+    def of(cls, tracks: Sequence[TrackRecord], evaluations: Sequence[Evaluation],
+           hotspot_ids: Mapping[str, int]) -> RecordingNames:
+        """The names of ``tracks`` and ``evaluations`` (hotspots by ``hotspot_ids[section_key]``)."""
+        pairs = list(dict.fromkeys([*((t.line_id, t.track) for t in tracks),
+                                    *((e.line_id, e.track) for e in evaluations)]))
+        line = unique_names(p[0] for p in pairs)
+        track: dict[tuple[str, str], str] = {}
+        for line_id in dict.fromkeys(p[0] for p in pairs):
+            names = unique_names(p[1] for p in pairs if p[0] == line_id)
+            track.update({(line_id, t): n for t, n in names.items()})
+        by_hotspot: dict[int, list[Evaluation]] = {}
+        for e in evaluations:
+            by_hotspot.setdefault(hotspot_ids[e.section_key], []).append(e)
+        label: dict[int, str] = {}
+        group: dict[int, str] = {}
+        for evals in by_hotspot.values():
+            groups = unique_names(evaluation_group(e) for e in evals)
+            seen: dict[str, int] = {}
+            for e in evals:
+                g = groups[evaluation_group(e)]
+                base = f"{g}_{safe_name(f'{e.speed_kmh:g}')}kmh"
+                seen[base] = seen.get(base, 0) + 1
+                label[id(e)] = base if seen[base] == 1 else f"{base}-{seen[base]}"
+                group[id(e)] = g
+        return cls(line=line, track=track, label=label, group=group)
+
+    def track_path(self, line_id: str, track: str) -> str:
+        """``<line>/<track>``: the safe path of a track in topics and entity paths."""
+        return f"{self.line[line_id]}/{self.track[(line_id, track)]}"
+
+
+def recording_paths(out_dir: str | os.PathLike[str], run_id: int) -> tuple[Path, Path]:
+    """``(out_dir/run-<id>.mcap, out_dir/run-<id>.rrd)``: the file names of a run's recordings."""
+    out = Path(out_dir)
+    return out / f"run-{int(run_id)}.mcap", out / f"run-{int(run_id)}.rrd"

@@ -1,0 +1,272 @@
+"""The Rerun recording of a run (``run-<id>.rrd``): the writer and its default blueprint.
+
+Timelines: ``chainage`` (integer millimetres, ``round(chainage_m * 1000)``), ``sleeper`` (sleeper
+number), ``speed_kmh`` (integer km/h, ``round(speed_kmh)``) and ``time`` (duration, seconds; the
+contact force against time over one period with the wheel at x = v t, the displacements against
+time relative to the wheel passing the degraded support). Entities (``<line>``, ``<track>``
+and ``<label>`` are :func:`~trackdeg.io.recordings.naming.safe_name` parts, ``<label>`` =
+``<direction>_<traffic>_<speed>kmh``, ``<group>`` = ``<direction>_<traffic>``, ``<id>`` the store's
+hotspot id):
+
+- ``run/summary`` (static markdown), ``tracks/<line>/<track>/{stiffness,baseline,r}`` (on
+  ``chainage`` and ``sleeper``),
+- ``hotspots/<id>/info`` (static markdown), ``hotspots/<id>/energy/<label>`` and
+  ``hotspots/<id>/dd/<label>`` (on ``chainage`` and ``sleeper``; DD_i = E_{i+1} - E_i, Eq. (45) in
+  [1], at the mid chainage of supports i and i+1 and at sleeper i), ``hotspots/<id>/energy_by_speed/<group>``
+  (bar chart of E_i on ``speed_kmh``), ``hotspots/<id>/indicators/{rms,mdd,rms_dd}/<group>`` (on
+  ``speed_kmh``), ``hotspots/<id>/contact_force/<label>`` and
+  ``hotspots/<id>/displacement/{rail,sleeper}/<label>`` (on ``time``).
+
+A default blueprint opens on a run-summary tab, a tracks tab and one tab per hotspot (the first
+:data:`BLUEPRINT_MAX_TRACKS` tracks and :data:`BLUEPRINT_MAX_HOTSPOTS` hotspots in ranking order).
+``rerun`` is imported inside the functions that need it.
+
+[1] M. Sadri, T. Lu, M. Steenbergen (2019), J. Sound Vib. 455, 203-220.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import uuid
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from trackdeg.io.recordings.files import atomic_file
+from trackdeg.io.recordings.naming import RecordingNames
+from trackdeg.io.recordings.records import RunSummary, TrackRecord, check_evaluations
+from trackdeg.io.recordings.rerun_arrow import ArrowBatch, BarValues, ChunkWriter, scalars_column, series_name
+
+if TYPE_CHECKING:
+    from trackdeg.network.evaluation import Evaluation
+
+#: Rerun application id of every recording.
+RERUN_APP_ID = "trackdeg"
+#: Millimetres per metre: the ``chainage`` timeline of the ``.rrd`` is integer millimetres (a rule of the layout).
+CHAINAGE_MM_PER_M = 1000
+#: Tracks and hotspots given their own views in the default Rerun blueprint (the data holds all).
+BLUEPRINT_MAX_TRACKS = 8
+BLUEPRINT_MAX_HOTSPOTS = 12
+
+
+def chainage_mm(chainage_m: np.ndarray) -> np.ndarray:
+    """The ``chainage`` timeline of ``chainage_m`` [m]: ``round(chainage_m * 1000)`` [integer mm]."""
+    return np.round(np.asarray(chainage_m, dtype=np.float64) * CHAINAGE_MM_PER_M).astype(np.int64)
+
+
+def hotspot_order(summary: RunSummary, evaluations: Sequence[Evaluation], hotspot_ids: Mapping[str, int]) -> list[int]:
+    """Hotspot ids in ranking order (``summary.top``), the rest by decreasing largest MDD."""
+    by_key: dict[tuple[str, str, Any, Any], int] = {}
+    worst: dict[int, float] = {}
+    for e in evaluations:
+        hid = int(hotspot_ids[e.section_key])
+        by_key.setdefault((e.line_id, e.track, int(e.first_sleeper), int(e.last_sleeper)), hid)
+        worst[hid] = max(worst.get(hid, -math.inf), e.mdd_J if math.isfinite(e.mdd_J) else -math.inf)
+    ordered: list[int] = []
+    for row in sorted(summary.top, key=lambda r: r.get("rank", math.inf)):
+        ranked = row.get("hotspot_id")
+        if ranked is None:
+            key = (str(row.get("line_id")), str(row.get("track")), row.get("first_sleeper"), row.get("last_sleeper"))
+            ranked = by_key.get(key)
+        if ranked is not None and int(ranked) in worst and int(ranked) not in ordered:
+            ordered.append(int(ranked))
+    ordered += sorted((h for h in worst if h not in ordered), key=lambda h: -worst[h])
+    return ordered
+
+
+def _blueprint(summary: RunSummary, tracks: Sequence[TrackRecord], evaluations: Sequence[Evaluation],
+               hotspot_ids: Mapping[str, int], names: RecordingNames) -> Any:
+    import rerun.blueprint as rrb
+
+    track_views = [
+        rrb.Vertical(
+            rrb.TimeSeriesView(
+                origin=f"tracks/{names.track_path(t.line_id, t.track)}",
+                contents=["$origin/stiffness", "$origin/baseline"],
+                name=f"{t.line_id} {t.track}: stiffness [MN/m]",
+            ),
+            rrb.TimeSeriesView(
+                origin=f"tracks/{names.track_path(t.line_id, t.track)}",
+                contents="$origin/r",
+                name=f"{t.line_id} {t.track}: r [-]",
+            ),
+            name=f"{t.line_id} {t.track}",
+        )
+        for t in tracks[:BLUEPRINT_MAX_TRACKS]
+    ]
+    first: dict[int, Evaluation] = {}
+    for e in evaluations:
+        first.setdefault(int(hotspot_ids[e.section_key]), e)
+    hotspot_tabs = []
+    for hid in hotspot_order(summary, evaluations, hotspot_ids)[:BLUEPRINT_MAX_HOTSPOTS]:
+        e = first[hid]
+        root = f"hotspots/{hid}"
+        hotspot_tabs.append(
+            rrb.Grid(
+                rrb.TimeSeriesView(origin=f"{root}/energy", name="E_i along the track [J] (chainage/sleeper)"),
+                rrb.TimeSeriesView(origin=f"{root}/dd", name="DD_i [J] (chainage/sleeper)"),
+                rrb.BarChartView(origin=f"{root}/energy_by_speed", name="E_i per support [J] (speed_kmh)"),
+                rrb.TimeSeriesView(origin=f"{root}/indicators", name="RMS, MDD, RMS_DD [J] (speed_kmh)"),
+                rrb.TimeSeriesView(origin=f"{root}/contact_force", name="contact force [N] (time)"),
+                rrb.TimeSeriesView(origin=f"{root}/displacement", name="displacement at degraded support [m] (time)"),
+                rrb.TextDocumentView(origin=f"{root}/info", name="hotspot"),
+                grid_columns=2,
+                name=f"hotspot {hid}: {e.line_id} {e.track} {e.first_sleeper}-{e.last_sleeper}",
+            )
+        )
+    tabs: list[Any] = [rrb.TextDocumentView(origin="run/summary", name=f"run {summary.run_id}")]
+    if track_views:
+        tabs.append(rrb.Tabs(*track_views, name="tracks"))
+    tabs += hotspot_tabs
+    return rrb.Blueprint(rrb.Tabs(*tabs), rrb.TimePanel(timeline="chainage"), collapse_panels=False)
+
+
+def _summary_markdown(summary: RunSummary) -> str:
+    lines = [
+        f"# trackdeg run {summary.run_id}",
+        "",
+        f"- run key: `{summary.run_key}`",
+        f"- created: {summary.created_at.isoformat()}",
+        f"- tracks: {summary.n_tracks}, hotspots: {summary.n_hotspots}, evaluations: {summary.n_evaluations}",
+        "",
+    ]
+    if summary.top:
+        lines += ["| rank | line | track | sleepers | score [J/year] |", "|---:|---|---|---|---:|"]
+        for row in summary.top:
+            score = row.get("score_J_per_year")
+            score_text = f"{score:.4g}" if isinstance(score, int | float) else str(score)
+            lines.append(
+                f"| {row.get('rank')} | {row.get('line_id')} | {row.get('track')} | "
+                f"{row.get('first_sleeper')}-{row.get('last_sleeper')} | {score_text} |"
+            )
+    if summary.timings:
+        lines += ["", "| step | s |", "|---|---:|"]
+        lines += [f"| {k} | {v:.3g} |" for k, v in summary.timings.items()]
+    lines += ["", "Timelines: `chainage` [mm], `sleeper`, `speed_kmh` [km/h], `time` [s]."]
+    return "\n".join(lines)
+
+
+def _hotspot_markdown(hotspot_id: int, e: Evaluation, labels: list[str]) -> str:
+    return "\n".join(
+        [
+            f"# hotspot {hotspot_id}",
+            "",
+            f"- line {e.line_id}, track {e.track}",
+            f"- degraded sleepers {e.first_sleeper}-{e.last_sleeper}",
+            f"- period: sleepers {int(e.sleepers[0])}-{int(e.sleepers[-1])} ({len(e.sleepers)} supports), "
+            f"chainage {float(np.min(e.chainage_m)):.1f}-{float(np.max(e.chainage_m)):.1f} m",
+            f"- evaluations: {', '.join(labels)}",
+        ]
+    )
+
+
+def _log_along(out: ChunkWriter, entity: str, mm: np.ndarray, sleepers: np.ndarray, values: np.ndarray,
+               name: str) -> None:
+    """A series on the ``chainage`` [mm] and ``sleeper`` timelines, with its legend name (static)."""
+    import rerun as rr
+
+    out.static(entity, series_name(name))
+    out.temporal(
+        entity,
+        [rr.TimeColumn("chainage", sequence=mm), rr.TimeColumn("sleeper", sequence=sleepers)],
+        [scalars_column(values)],
+    )
+
+
+def _log_over_time(out: ChunkWriter, entity: str, time_s: np.ndarray, values: np.ndarray, name: str) -> None:
+    """A series on the ``time`` timeline [s], with its legend name (static)."""
+    import rerun as rr
+
+    out.static(entity, series_name(name))
+    out.temporal(entity, [rr.TimeColumn("time", duration=time_s)], [scalars_column(values)])
+
+
+def _log_tracks(out: ChunkWriter, tracks: Sequence[TrackRecord], names: RecordingNames) -> None:
+    for t in tracks:
+        root = f"tracks/{names.track_path(t.line_id, t.track)}"
+        mm = chainage_mm(t.chainage_m)
+        _log_along(out, f"{root}/stiffness", mm, t.sleeper, t.stiffness_MN_per_m, "stiffness [MN/m]")
+        _log_along(out, f"{root}/baseline", mm, t.sleeper, t.baseline_MN_per_m, "baseline [MN/m]")
+        _log_along(out, f"{root}/r", mm, t.sleeper, t.r, "r [-]")
+
+
+def _log_hotspots(out: ChunkWriter, evaluations: Sequence[Evaluation], hotspot_ids: Mapping[str, int],
+                  names: RecordingNames) -> None:
+    """Every ``hotspots/<id>/...`` entity of ``evaluations``."""
+    import rerun as rr
+
+    by_hotspot: dict[int, list[Evaluation]] = {}
+    for e in evaluations:
+        by_hotspot.setdefault(int(hotspot_ids[e.section_key]), []).append(e)
+    bars = BarValues()
+    for hid, evals in by_hotspot.items():
+        root = f"hotspots/{hid}"
+        labels = [names.label[id(e)] for e in evals]
+        out.rec.log(f"{root}/info", rr.TextDocument(_hotspot_markdown(hid, evals[0], labels),
+                                                    media_type="text/markdown"), static=True)  # fmt: skip
+        for e, label in zip(evals, labels, strict=True):
+            mm = chainage_mm(e.chainage_m)
+            _log_along(out, f"{root}/energy/{label}", mm, e.sleepers, e.energy_J, f"E_i {label} [J]")
+            # DD_i lies between supports i and i+1: logged at their mid chainage and at sleeper i
+            mid = chainage_mm(0.5 * (e.chainage_m[:-1] + e.chainage_m[1:]))
+            _log_along(out, f"{root}/dd/{label}", mid, e.sleepers[:-1], e.dd_J, f"DD_i {label} [J]")
+            _log_over_time(out, f"{root}/contact_force/{label}", e.contact_force_time_s, e.contact_force_N,
+                           f"F_c {label} [N]")  # fmt: skip
+            _log_over_time(out, f"{root}/displacement/rail/{label}", e.history_time_s, e.rail_displacement_m,
+                           f"rail {label} [m]")  # fmt: skip
+            _log_over_time(out, f"{root}/displacement/sleeper/{label}", e.history_time_s, e.sleeper_displacement_m,
+                           f"sleeper {label} [m]")  # fmt: skip
+        by_group: dict[str, list[Evaluation]] = {}
+        for e in evals:
+            by_group.setdefault(names.group[id(e)], []).append(e)
+        for group, same in by_group.items():
+            speeds = np.array([round(e.speed_kmh) for e in same], dtype=np.int64)
+            # one rr.BarChart(E_i) per speed, as one chunk
+            bar_values = ArrowBatch(bars.rows([e.energy_J for e in same]))
+            out.temporal(f"{root}/energy_by_speed/{group}", [rr.TimeColumn("speed_kmh", sequence=speeds)],
+                         [rr.ComponentColumn(rr.BarChart.descriptor_values(), bar_values)])
+            for metric, attr in (("rms", "rms_J"), ("mdd", "mdd_J"), ("rms_dd", "rms_dd_J")):
+                entity = f"{root}/indicators/{metric}/{group}"
+                out.static(entity, series_name(f"{metric} {group} [J]"))
+                out.temporal(entity, [rr.TimeColumn("speed_kmh", sequence=speeds)],
+                             [scalars_column(np.array([getattr(e, attr) for e in same], dtype=np.float64))])
+
+
+def write_rrd(
+    path: str | os.PathLike[str],
+    summary: RunSummary,
+    tracks: Sequence[TrackRecord],
+    evaluations: Sequence[Evaluation],
+    hotspot_ids: Mapping[str, int],
+) -> Path:
+    """Write the run's Rerun recording with its default blueprint (layout in the module docstring).
+
+    ``hotspot_ids`` maps each evaluation's ``section_key`` to the store's hotspot id (the
+    ``<id>`` of ``hotspots/<id>/...``). Fully offline (``RecordingStream.save``); the recording
+    id is derived from ``run_key``, so a re-run of the same inputs gives the same recording id.
+    Written under a temporary name and renamed when complete. Raises
+    :class:`~trackdeg.errors.RecordingError` for evaluations the layout cannot hold
+    (:func:`~trackdeg.io.recordings.records.check_evaluations`).
+    """
+    import rerun as rr
+
+    check_evaluations(evaluations, hotspot_ids)
+    names = RecordingNames.of(tracks, evaluations, hotspot_ids)
+    rec = rr.RecordingStream(RERUN_APP_ID, recording_id=uuid.uuid5(uuid.NAMESPACE_URL, f"trackdeg:{summary.run_key}"))
+    with atomic_file(path) as tmp:
+        rec.save(tmp, default_blueprint=_blueprint(summary, tracks, evaluations, hotspot_ids, names))
+        rec.set_log_time_enabled(False)  # no wall-clock timeline: the file depends on its inputs only
+        rec.set_log_tick_enabled(False)
+        rec.send_recording_name(f"trackdeg run {summary.run_id}")
+        rec.send_recording_start_time_nanos(summary.t0_ns)
+        rec.log("run/summary", rr.TextDocument(_summary_markdown(summary), media_type="text/markdown"), static=True)
+        out = ChunkWriter(rec)
+        _log_tracks(out, tracks, names)
+        _log_hotspots(out, evaluations, hotspot_ids, names)
+        out.flush()
+        rec.flush()
+        rec.disconnect()
+    return Path(path)

@@ -1,0 +1,174 @@
+"""The one orchestrator of a network run: :func:`evaluate_network`.
+
+It sequences the steps of :mod:`trackdeg.pipeline.steps` — map, solve, store, record — and
+builds the timings and the :class:`~trackdeg.pipeline.results.NetworkResult`; nothing else in
+the package does. *How* each step runs is a :class:`Runner`: small frozen bundle of callables,
+one per step. :func:`local_runner` (the default) calls the step functions directly, with the
+solves and N1/N3 calibrations over local processes or a Dask cluster
+(:mod:`trackdeg.pipeline.executors`); the Prefect flow (:mod:`trackdeg.orchestration.flow`)
+passes a runner whose callables are Prefect tasks around the same step functions (caching,
+retries, batching, the artifact), so the sequence, the staging of the recordings and the
+result are written once, here.
+
+The run's ranking is computed once (:func:`trackdeg.pipeline.steps.rank_run`) and handed to
+the store, the result's top hotspots and line summary, and the recordings.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol
+
+from trackdeg.network.evaluation import Evaluation
+from trackdeg.network.ranking import HotspotScore
+from trackdeg.pipeline import executors, steps
+from trackdeg.pipeline.results import Job, MappedNetwork, NetworkResult, RecordingPaths, StoreInputs
+
+if TYPE_CHECKING:
+    from trackdeg.store import RunOutcome
+
+
+class MapStep(Protocol):
+    """``map(profile, operations, mapping)``: step 1, :func:`trackdeg.pipeline.steps.load_and_map`
+    of the two files with the mapping parameters ``mapping`` (``mode``, ``n1``, ...)."""
+
+    def __call__(self, profile: str | Path, operations: str | Path, mapping: Mapping[str, Any]) -> MappedNetwork: ...
+
+
+class RecordStep(Protocol):
+    """``record(mapped, evaluations, inputs, ranking, outcome, out_dir, db_url)``: step 4,
+    :func:`trackdeg.pipeline.steps.record_run`."""
+
+    def __call__(self, mapped: MappedNetwork, evaluations: Sequence[Evaluation], inputs: StoreInputs,
+                 ranking: Sequence[HotspotScore], outcome: RunOutcome, out_dir: str | Path,
+                 db_url: str | None) -> RecordingPaths: ...
+
+
+#: ``solve(jobs)``: step 2, :func:`trackdeg.pipeline.steps.evaluate_section` of every job, in order.
+SolveStep = Callable[[list[Job]], list[Evaluation]]
+#: ``store(db_url, inputs, ranking)``: step 3, :func:`trackdeg.pipeline.steps.write_store`.
+StoreStep = Callable[[str | None, StoreInputs, Sequence[HotspotScore]], "RunOutcome"]
+#: ``report(result)``: publish the finished result (the flow's artifact).
+ReportStep = Callable[[NetworkResult], Any]
+
+
+@dataclass(frozen=True)
+class Runner:
+    """How :func:`evaluate_network` runs each step (the order is its own, not the runner's).
+
+    Attributes
+    ----------
+    map : MapStep
+    solve : SolveStep
+    store : StoreStep
+    record : RecordStep
+    report : ReportStep, optional
+        Called last with the result (default: nothing).
+    release : callable
+        Called right after the solves: frees the worker processes, whose memory the store
+        and the recordings do not need (default
+        :func:`trackdeg.pipeline.executors.release_local_pool`).
+    """
+
+    map: MapStep
+    solve: SolveStep
+    store: StoreStep
+    record: RecordStep
+    report: ReportStep | None = None
+    release: Callable[[], None] = field(default=executors.release_local_pool)
+
+
+def _load_and_map(profile: str | Path, operations: str | Path, mapping: Mapping[str, Any], *,
+                  mapper: Callable[..., Any]) -> MappedNetwork:
+    return steps.load_and_map(profile, operations, mapper=mapper, **mapping)
+
+
+def local_runner(*, jobs: int = 1, dask_address: str | Any | None = None,
+                 progress: Callable[[int], None] | None = None) -> Runner:
+    """The steps called directly in this process: the N1/N3 calibrations over the shared pool
+    of ``jobs`` processes and the solves over ``jobs`` forked processes
+    (:func:`trackdeg.pipeline.steps.solve_all`), or both on the Dask cluster at
+    ``dask_address`` (an address or a ``distributed.Client``), which then also writes the MCAP
+    file (:func:`trackdeg.pipeline.steps.build_recordings`). ``progress(n_done_now)`` after
+    each solve (or batch of solves)."""
+    mapper = executors.dask_mapper(dask_address) if dask_address is not None else executors.local_mapper(jobs)
+    return Runner(
+        map=functools.partial(_load_and_map, mapper=mapper),
+        solve=functools.partial(steps.solve_all, n_jobs=jobs, dask_address=dask_address, progress=progress),
+        store=steps.write_store,
+        record=functools.partial(steps.record_run, dask_address=dask_address),
+    )
+
+
+def evaluate_network(profile: str | Path, operations: str | Path, db_url: str | None = None,
+                     out_dir: str | Path = "out", *, jobs: int = 1, dask_address: str | Any | None = None,
+                     recordings: bool = True, progress: Callable[[int], None] | None = None,
+                     on_total: Callable[[int], None] | None = None, label: str | None = None,
+                     runner: Runner | None = None, **mapping: Any) -> NetworkResult:
+    """One network run: map, solve, store, record (and report), timed step by step.
+
+    Parameters
+    ----------
+    profile, operations : path
+        The measurement files (``docs/INPUT.md``).
+    db_url : str, optional
+        Store URL; default :func:`trackdeg.io.settings.resolve_db_url`.
+    out_dir : path
+        Folder for ``run-<id>.mcap`` / ``.rrd``.
+    jobs : int
+        Local solver processes (of the default runner).
+    dask_address : str or distributed.Client, optional
+        Run the N1/N3 calibrations and the solves on this Dask cluster instead, and write the
+        MCAP file on one of its workers (of the default runner).
+    recordings : bool
+        Write the MCAP and Rerun files.
+    progress : callable, optional
+        ``progress(n_done_now)`` after each solve (of the default runner).
+    on_total : callable, optional
+        ``on_total(n)`` once the number of solves is known.
+    label : str, optional
+        Free text stored with the run.
+    runner : Runner, optional
+        How the steps run; default :func:`local_runner` of ``jobs``, ``dask_address`` and
+        ``progress`` (which a given runner ignores).
+    **mapping
+        ``mode``, ``half_window``, ``threshold``, ``merge_gap``, ``n1``, ``n3`` of
+        :func:`trackdeg.pipeline.steps.load_and_map` (anything else is a TypeError there).
+
+    Returns
+    -------
+    NetworkResult
+        Timings [s]: ``map_s``, ``profiles_s``, ``solve_s``, ``store_s``, ``recordings_s``, ``total_s``.
+    """
+    if runner is None:
+        runner = local_runner(jobs=jobs, dask_address=dask_address, progress=progress)
+    started = datetime.now(UTC)
+    t0 = time.perf_counter()
+    mapped = runner.map(profile, operations, mapping)
+    work = steps.evaluation_jobs(mapped)
+    if on_total:
+        on_total(len(work))
+    t1 = time.perf_counter()
+    evaluations = runner.solve(work)
+    runner.release()
+    t2 = time.perf_counter()
+    timings = {**mapped.timings, "solve_s": t2 - t1}
+    inputs = steps.assemble_store_inputs(mapped, evaluations, started_at=started, timings=timings, label=label)
+    ranking = steps.rank_run(inputs)
+    outcome = runner.store(db_url, inputs, ranking)
+    t3 = time.perf_counter()
+    timings["store_s"] = t3 - t2
+    paths = runner.record(mapped, evaluations, inputs, ranking, outcome, out_dir, db_url) if recordings else None
+    timings["recordings_s"] = time.perf_counter() - t3
+    timings["total_s"] = time.perf_counter() - t0
+    result = NetworkResult(outcome.run_id, outcome.run_key, outcome.created, len(mapped.sections),
+                           len(evaluations), steps.top_hotspots(inputs, ranking), paths, timings,
+                           steps.line_summary(inputs, ranking))
+    if runner.report is not None:
+        runner.report(result)
+    return result
