@@ -77,10 +77,13 @@ def _imports(module: str, path: Path, *, top_level_only: bool = False) -> list[t
             found += [(a.name, [], node.lineno) for a in node.names]
         elif isinstance(node, ast.ImportFrom):
             target = _resolve(module, node)
-            found.append((target, [a.name for a in node.names], node.lineno))
-            # `from trackdeg.core import params` imports the module trackdeg.core.params
-            found += [(f"{target}.{a.name}", [], node.lineno) for a in node.names
-                      if f"{target}.{a.name}" in _modules()]
+            # `from trackdeg.core import params` imports the module trackdeg.core.params (an edge to
+            # it, not to the package); `from trackdeg.core import solve` is an edge to the package
+            submodules = [a.name for a in node.names if f"{target}.{a.name}" in _modules()]
+            names = [a.name for a in node.names if a.name not in submodules]
+            if names or not submodules:
+                found.append((target, names, node.lineno))
+            found += [(f"{target}.{name}", [], node.lineno) for name in submodules]
     return found
 
 
@@ -147,22 +150,20 @@ def test_no_import_circle() -> None:
     for v in graph:
         if v not in index:
             visit(v)
-    # a package's __init__ importing its own submodules is not a circle of the architecture
-    circles = [c for c in circles if not all(m.startswith(min(c, key=len) + ".") or m == min(c, key=len)
-                                             for m in c)]
     assert circles == []
 
 
-def test_core_imports_only_numpy_scipy_and_the_standard_library() -> None:
+@pytest.mark.parametrize("layer", ["trackdeg.core", "trackdeg.network"])
+def test_core_and_network_import_only_numpy_scipy_and_the_standard_library(layer: str) -> None:
     stdlib = set(sys.stdlib_module_names) | {"__future__"}
     foreign = []
     for module, path in _modules().items():
-        if _layer(module)[0] != "trackdeg.core":
+        if _layer(module)[0] != layer:
             continue
         for target, _, line in _imports(module, path):
             top = target.split(".")[0]
             if top == "trackdeg":
-                if _layer(target)[1] > 1:
+                if _layer(target)[1] > LAYERS[layer]:
                     foreign.append(f"{module}:{line} {target}")
             elif top not in stdlib and top not in CORE_THIRD_PARTY:
                 foreign.append(f"{module}:{line} {target}")
@@ -196,6 +197,16 @@ def test_no_private_name_is_imported_from_another_module() -> None:
             if bad and target != module:
                 private.append(f"{path.relative_to(SRC)}:{line}: {target} -> {bad}")
     assert private == []
+
+
+def test_only_the_command_line_imports_the_test_generators() -> None:
+    users = []
+    for module, path in _modules().items():
+        if _layer(module)[0] in ("trackdeg.testing", "trackdeg.cli"):
+            continue
+        users += [f"{module}:{line} {target}" for target, _, line in _imports(module, path)
+                  if target == "trackdeg.testing" or target.startswith("trackdeg.testing.")]
+    assert users == []
 
 
 @pytest.mark.parametrize("path", sorted(PACKAGE.rglob("*.py")), ids=lambda p: str(p.relative_to(PACKAGE)))

@@ -51,3 +51,27 @@ def test_front_door_names_and_pipeline_entry_point_resolve() -> None:
 def test_unknown_old_name_is_still_an_import_error() -> None:
     with pytest.raises(ModuleNotFoundError):
         importlib.import_module("trackdeg.no_such_module")
+
+
+def test_old_module_as_an_attribute_of_the_package() -> None:
+    sys.modules.pop("trackdeg.model", None)
+    with pytest.warns(DeprecationWarning, match=r"trackdeg\.model is deprecated"):
+        solve = trackdeg.model.solve  # type: ignore[attr-defined]
+    assert solve is trackdeg.solve
+    with pytest.raises(AttributeError):
+        trackdeg.no_such_thing  # type: ignore[attr-defined]  # noqa: B018
+
+
+def test_python_m_of_an_old_module_path_runs_the_new_one() -> None:
+    import subprocess
+
+    run = subprocess.run([sys.executable, "-W", "default::DeprecationWarning", "-m", "trackdeg.testing_alias_probe"],
+                         capture_output=True, text=True, check=False)
+    assert run.returncode != 0  # an unknown old name is still "No module named"
+    assert "No module named" in run.stderr
+    run = subprocess.run([sys.executable, "-W", "default::DeprecationWarning", "-c",
+                          "import runpy, trackdeg; "
+                          "code = runpy._get_module_details('trackdeg.sweep')[2]; print(code.co_filename)"],
+                         capture_output=True, text=True, check=True)
+    assert run.stdout.strip().endswith("pipeline/sweep.py")
+    assert "trackdeg.sweep is deprecated" in run.stderr

@@ -21,7 +21,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 CASE = ROOT / "data" / "cases" / "nominal_r025_300_nh1.json"
 #: packages of the service extra that a solver-only install must not pull in
-SERVICE_PACKAGES = ("pandas", "sqlalchemy", "prefect", "distributed", "mcap", "rerun-sdk", "pyarrow", "matplotlib")
+SERVICE_PACKAGES = ("pandas", "matplotlib", "pyarrow", "sqlalchemy", "alembic", "psycopg", "psycopg-binary", "prefect",
+                    "prefect-dask", "distributed", "dask", "mcap", "rerun-sdk", "pydantic-settings")
 
 pytestmark = [pytest.mark.packaging, pytest.mark.slow]
 
@@ -55,9 +56,19 @@ def test_solver_only_install_solves_a_case(wheel: Path, tmp_path: Path) -> None:
     installed = {p["name"].lower() for p in json.loads(listed)}
     assert {"numpy", "scipy", "trackdeg"} <= installed
     assert installed.isdisjoint(SERVICE_PACKAGES)
-    run = subprocess.run([str(env_dir / "bin" / "trackdeg"), "solve", str(CASE), "--json"], capture_output=True,
-                         text=True, env=env, cwd=tmp_path)
+    trackdeg = str(env_dir / "bin" / "trackdeg")
+    run = subprocess.run([trackdeg, "solve", str(CASE), "--json"], capture_output=True, text=True, env=env,
+                         cwd=tmp_path)
     assert run.returncode == 0, run.stderr
     result = json.loads(run.stdout)
     assert result["mdd_J"] > 0
     assert result["converged"] is True
+    for command in (["sweep", str(CASE), "--speeds", "100:300:100"], ["receptance", str(CASE), "--fmax", "200"]):
+        run = subprocess.run([trackdeg, *command], capture_output=True, text=True, env=env, cwd=tmp_path)
+        assert run.returncode == 0, f"{command}: {run.stderr}"
+        assert run.stdout.strip()
+    # a service command says which extra it needs instead of a traceback
+    run = subprocess.run([trackdeg, "runs"], capture_output=True, text=True, env=env, cwd=tmp_path)
+    assert run.returncode == 2
+    assert "pip install 'trackdeg[" in run.stderr
+    assert "Traceback" not in run.stderr

@@ -26,6 +26,11 @@ __version__ = "0.1.0"
 # the flat 0.1 module paths (trackdeg.model, trackdeg.params, ...) keep working for one release
 _deprecated.install()
 
+
+def __getattr__(name: str) -> object:
+    # ``import trackdeg; trackdeg.model.solve(...)`` of 0.1 (whose __init__ imported the modules)
+    return _deprecated.moved_attribute(__name__, name)
+
 __all__ = [
     "NOMINAL_SUPPORT",
     "RAIL_PROFILES",

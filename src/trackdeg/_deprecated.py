@@ -11,9 +11,10 @@ from __future__ import annotations
 import importlib
 import importlib.abc
 import importlib.machinery
+import importlib.util
 import sys
 import warnings
-from types import ModuleType
+from types import CodeType, ModuleType
 
 #: old module -> the module that holds its names now
 MOVED: dict[str, str] = {
@@ -52,6 +53,15 @@ class _AliasLoader(importlib.abc.Loader):
         self.spec = module.__spec__
         return module
 
+    def get_code(self, fullname: str) -> CodeType | None:
+        """The new module's code, for ``python -m OLD`` (runpy asks the loader for it)."""
+        warnings.warn(f"{self.old} is deprecated and will be removed in trackdeg 0.3; run {self.new} instead",
+                      DeprecationWarning, stacklevel=2)
+        spec = importlib.util.find_spec(self.new)
+        loader = spec.loader if spec is not None else None
+        get_code = getattr(loader, "get_code", None)
+        return get_code(self.new) if get_code is not None else None
+
     def exec_module(self, module: ModuleType) -> None:
         # the new module is already executed; the import system has just set its __spec__ to the
         # alias's spec (it does so unconditionally): give it back its own, or the module would
@@ -65,7 +75,19 @@ class _MovedFinder(importlib.abc.MetaPathFinder):
         new = MOVED.get(fullname)
         if new is None:
             return None
-        return importlib.machinery.ModuleSpec(fullname, _AliasLoader(fullname, new))
+        # origin: where the code really is (runpy sets __file__ from it for ``python -m OLD``)
+        target = importlib.util.find_spec(new)
+        origin = target.origin if target is not None else None
+        return importlib.machinery.ModuleSpec(fullname, _AliasLoader(fullname, new), origin=origin)
+
+
+def moved_attribute(package: str, name: str) -> ModuleType:
+    """``trackdeg.<name>`` as an attribute of the package (``import trackdeg; trackdeg.model``),
+    for the old module paths of :data:`MOVED`: imports the alias, with its warning."""
+    old = f"{package}.{name}"
+    if old not in MOVED:
+        raise AttributeError(f"module {package!r} has no attribute {name!r}")
+    return importlib.import_module(old)
 
 
 def install() -> None:

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 #: km/h per m/s: 1 m/s = 3.6 km/h.
 KMH_PER_M_PER_S = 3.6
+#: m/s per km/h (the factor the input schemas and case files multiply by).
+M_PER_S_PER_KMH = 1.0 / KMH_PER_M_PER_S
 #: N per kN.
 N_PER_KN = 1e3
 #: N/m per MN/m (stiffness).
@@ -25,8 +27,9 @@ DAYS_PER_YEAR = 365.0
 
 
 def kmh_to_m_per_s(speed_kmh: float) -> float:
-    """Speed [km/h] -> [m/s]."""
-    return speed_kmh / KMH_PER_M_PER_S
+    """Speed [km/h] -> [m/s]: times :data:`M_PER_S_PER_KMH`, exactly as the input files and case
+    files are converted (a division by 3.6 differs by one ulp at 140 and 300 km/h)."""
+    return speed_kmh * M_PER_S_PER_KMH
 
 
 def m_per_s_to_kmh(speed: float) -> float:

@@ -10,4 +10,27 @@ solver commands run on a solver-only install.
 from trackdeg.cli.app import EXIT_BAD_INPUT, app, fail
 from trackdeg.cli import solver, ingest, store, study, replay, run  # noqa: F401  (registers the commands)
 
-__all__ = ["EXIT_BAD_INPUT", "app", "fail"]
+__all__ = ["EXIT_BAD_INPUT", "EXTRA_OF_PACKAGE", "app", "fail", "main"]
+
+#: The install extra that brings each package a command may need (``pip install 'trackdeg[...]'``).
+EXTRA_OF_PACKAGE = {
+    "pandas": "studies", "matplotlib": "studies",
+    "pyarrow": "service", "sqlalchemy": "service", "alembic": "service", "psycopg": "service",
+    "prefect": "service", "prefect_dask": "service", "distributed": "service", "dask": "service",
+    "mcap": "service", "rerun": "service", "pydantic_settings": "service",
+}
+
+
+def main() -> None:
+    """The ``trackdeg`` console script: :data:`app`, with one clear message (exit 2) instead of a
+    traceback when a command needs a package of an extra that this install lacks (the solver
+    alone is ``pip install trackdeg``)."""
+    try:
+        app()
+    except ModuleNotFoundError as err:
+        top = (err.name or "").split(".")[0]
+        extra = EXTRA_OF_PACKAGE.get(top)
+        if extra is None:
+            raise
+        raise SystemExit(fail(f"this command needs {top}, which comes with the {extra} extra: "
+                              f"pip install 'trackdeg[{extra}]'").exit_code) from None

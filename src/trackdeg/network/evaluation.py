@@ -153,10 +153,11 @@ class Evaluation:
         if self.direction not in SECTION_DIRECTIONS:
             raise ParameterError("direction", f"{owner}: expected one of {SECTION_DIRECTIONS}, got {self.direction!r}")
         n = len(self.sleepers)
-        for name in ("mdd_index", "degraded_index"):
-            index = getattr(self, name)
-            if n and not 0 <= index < n:
-                raise ParameterError(name, f"{owner}: {index} lies outside the {n} supports")
+        if n and not 0 <= self.degraded_index < n:
+            raise ParameterError("degraded_index", f"{owner}: {self.degraded_index} lies outside the {n} supports")
+        # DD_i exists for i = 0 .. N-2 (Eq. (45)): the MDD lies between supports i and i+1
+        if n > 1 and not 0 <= self.mdd_index < n - 1:
+            raise ParameterError("mdd_index", f"{owner}: {self.mdd_index} lies outside DD_0 .. DD_{n - 2}")
         object.__setattr__(self, "converged", bool(self.converged))
 
     # ----------------------------------------------------------------- derived views
