@@ -55,6 +55,7 @@ def test_unknown_old_name_is_still_an_import_error() -> None:
 
 def test_old_module_as_an_attribute_of_the_package() -> None:
     sys.modules.pop("trackdeg.model", None)
+    vars(trackdeg).pop("model", None)  # an earlier import of the alias set it on the package
     with pytest.warns(DeprecationWarning, match=r"trackdeg\.model is deprecated"):
         solve = trackdeg.model.solve  # type: ignore[attr-defined]
     assert solve is trackdeg.solve
