@@ -22,6 +22,7 @@ from typer.testing import CliRunner
 from trackdeg.cli.app import app
 from trackdeg.core import SolverSettings, solve
 from trackdeg.core.params import NOMINAL_SLEEPER_SPACING, NOMINAL_SUPPORT, RAIL_PROFILES, Wheel, hotspot_track
+from trackdeg.errors import ParameterError
 from trackdeg.io import recordings as rec
 from trackdeg.io.recordings import (
     RecordingError,
@@ -190,8 +191,8 @@ def test_recording_paths() -> None:
 def test_records_reject_inconsistent_input(tmp_path: Path, run: dict) -> None:
     e = run["evaluations"][0]
     ids = run["ids"]
-    with pytest.raises(RecordingError, match="mdd_index"):
-        check_evaluations([replace(e, mdd_index=len(e.dd_J))], ids)  # DD has N-1 values
+    with pytest.raises(ParameterError, match="mdd_index"):  # DD has N-1 values: the type itself refuses
+        replace(e, mdd_index=len(e.dd_J))
     with pytest.raises(RecordingError, match="at least 2 supports"):
         check_evaluations([replace(e, sleepers=e.sleepers[:1], chainage_m=e.chainage_m[:1], energy_J=e.energy_J[:1],
                                    mdd_index=0, degraded_index=0)], ids)  # fmt: skip
