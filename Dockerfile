@@ -1,5 +1,6 @@
-# trackdeg with Prefect, prefect-dask and Dask: the image of the docker-compose worker,
-# dask-scheduler and dask-worker services (they must all run the same trackdeg code).
+# trackdeg with Prefect, prefect-dask and Dask: the image of the docker-compose worker, deploy,
+# dask-scheduler and dask-worker services (they must all run the same trackdeg code). The build
+# context is filtered by .dockerignore (no .venv, .git, data or results).
 FROM python:3.11-slim
 ENV PYTHONDONTWRITEBYTECODE=1 \
     PIP_NO_CACHE_DIR=1 \
@@ -13,6 +14,9 @@ WORKDIR /opt/trackdeg
 COPY pyproject.toml README.md constraints.txt ./
 COPY src ./src
 COPY flows ./flows
-# the same pinned versions as `make install` (constraints.txt); the schemas ship inside the package
-RUN pip install --upgrade pip && pip install -c constraints.txt '.[service]'
+# the same pinned versions as `make install` (constraints.txt: prefect there = the compose Prefect
+# server image's tag); the schemas ship inside the package; `pip check`: the pins co-install
+RUN pip install --upgrade pip && pip install -c constraints.txt '.[service]' && pip check
+# the mount points of docker-compose's volumes (measurements, recordings, the evaluate cache)
+RUN mkdir -p /data/network /recordings /cache/results
 CMD ["trackdeg", "--help"]

@@ -36,8 +36,11 @@ lock: install
 	{ sed -n '1,3p' constraints.txt; $(BIN)/python -m pip freeze --exclude-editable | grep -v '^trackdeg'; } > constraints.txt.new
 	mv constraints.txt.new constraints.txt
 
+# the sample network into the default store (TRACKDEG_DB_URL, else ./trackdeg.db), so a plain
+# `trackdeg hotspots` / `trackdeg worklist` afterwards reads it; recordings and report under out/
 demo: install
 	$(BIN)/python -m trackdeg.cli.demo
+	$(BIN)/trackdeg report --html --out out
 
 bench: install
 	$(BIN)/python benchmarks/bench_solver.py

@@ -17,6 +17,18 @@ fresh SQLite store), so its peak RSS (``ru_maxrss``) is the case's own. Runners:
   processes (one thread each); with ``--repeat N`` the pair N times, alternating, and the
   whole-run and per-step speed-ups of each pair and their median.
 
+``--cli-compare`` (issue 13): the ``trackdeg run`` command itself, as a user types it, with and
+without Prefect, side by side in one benchmark run (``--repeat N`` pairs, alternating which goes
+first): each a fresh process, a fresh SQLite store and ``--out``; the Prefect run with its
+temporary server (one ``PREFECT_HOME`` for the benchmark, so after the first start the server's
+database exists, as for a user) and an empty task cache each time. The ratio is Prefect /
+``--no-prefect`` wall time, the Prefect run's without the time it waited for its temporary
+server (which the command prints: "prefect: waited X s for the temporary server (ready Y s
+after its launch)"; the server boots while the command imports Prefect, so X < Y); also shown
+without the whole start-up Y and with it. Medians over the pairs::
+
+    .venv/bin/python benchmarks/bench_flow.py --cli-compare --km 20 --km 100 --repeat 3
+
 Steps: ``map_s`` (validation, ingest and sections, with the N1/N3 calibration), ``profiles_s``
 (the stored profiles, built during the mapping pass; before 2026-12-15 a second pass over the
 file), ``solve_s``, ``store_s``, ``recordings_s``; ``total_s`` excludes the Prefect server start,
@@ -28,6 +40,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import resource
 import statistics
 import subprocess
@@ -135,6 +148,79 @@ def show(rows: list[dict[str, Any]]) -> None:
         print(" | ".join(f"{r[c]:.2f}" if isinstance(r.get(c), float) else str(r.get(c)) for c in cols))
 
 
+TRACKDEG = Path(sys.executable).with_name("trackdeg")
+SERVER_LINE = re.compile(r"prefect: waited ([0-9.]+) s for the temporary server"
+                         r"(?: \(ready ([0-9.]+) s after its launch\))?")
+TIMINGS_LINE = re.compile(r"evaluation\(s\), [0-9.na]+ per s; (.*)$", re.MULTILINE)
+
+
+def cli_case(profile: Path, operations: Path, workdir: Path, prefect_home: Path, use_prefect: bool) -> dict[str, Any]:
+    """One ``trackdeg run`` in a fresh process (fresh store and --out; with Prefect: an empty
+    task cache): its wall time, the server start it printed, and its step timings."""
+    tag = "prefect" if use_prefect else "no-prefect"
+    run_dir = Path(tempfile.mkdtemp(prefix=f"{tag}-", dir=workdir))
+    args = [str(TRACKDEG), "run", str(profile), str(operations), "--db", f"sqlite:///{run_dir / 'store.db'}",
+            "--out", str(run_dir / "out")] + ([] if use_prefect else ["--no-prefect"])
+    env = {**os.environ, "PREFECT_HOME": str(prefect_home), "PREFECT_LOCAL_STORAGE_PATH": str(run_dir / "cache"),
+           "PREFECT_SERVER_ANALYTICS_ENABLED": "false", "DO_NOT_TRACK": "1", "RERUN_ANALYTICS": "0",
+           "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS": "120", "COLUMNS": "1000"}
+    env.pop("PREFECT_API_URL", None)
+    t0 = time.perf_counter()
+    proc = subprocess.run(args, env=env, capture_output=True, text=True, check=False, cwd=run_dir)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(args)} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
+    server = SERVER_LINE.search(proc.stdout)
+    server_s = float(server.group(1)) if server else 0.0  # the time the run waited for the server
+    startup_s = float(server.group(2)) if server and server.group(2) else server_s  # launch to healthy
+    timings = {}
+    found = TIMINGS_LINE.search(proc.stdout)
+    if found:
+        for part in found.group(1).split(", "):
+            name, _, value = part.rpartition(" ")
+            try:
+                timings[name] = float(value.removesuffix("s"))
+            except ValueError:  # not a "<step> <seconds>" part
+                continue
+    return {"runner": tag, "wall_s": wall, "server_start_s": server_s, "server_startup_s": startup_s,
+            "wall_without_server_s": wall - server_s, "wall_without_startup_s": wall - startup_s,
+            "console_lines": len((proc.stdout + proc.stderr).splitlines()), **timings}
+
+
+def cli_compare(kms: list[float | None], repeat: int, workdir: Path) -> list[dict[str, Any]]:
+    """``--cli-compare``: ``repeat`` alternating pairs per network; prints each pair and the medians."""
+    prefect_home = workdir / "prefect-home"
+    summary = []
+    for km in kms:
+        profile, operations = network_files(km, workdir)
+        case = "sample" if km is None else f"{km:g} km"
+        cli_case(profile, operations, workdir, prefect_home, True)  # warm-up: creates the server's database
+        ratios = []
+        for i in range(repeat):
+            order = (True, False) if i % 2 == 0 else (False, True)
+            pair = {flag: cli_case(profile, operations, workdir, prefect_home, flag) for flag in order}
+            ratio = pair[True]["wall_without_server_s"] / pair[False]["wall_s"]
+            lenient = pair[True]["wall_without_startup_s"] / pair[False]["wall_s"]
+            ratios.append(ratio)
+            for flag in (False, True):
+                r = pair[flag]
+                nan = float("nan")
+                print(f"{case} | {r['runner']:10s} | wall {r['wall_s']:6.2f} s"
+                      f" | waited for server {r['server_start_s']:5.2f} s (start-up {r['server_startup_s']:5.2f} s)"
+                      f" | wall w/o server {r['wall_without_server_s']:6.2f} s | total_s {r.get('total_s', nan):6.2f}"
+                      f" | solve_s {r.get('solve_s', nan):6.2f} | console lines {r['console_lines']}")
+            print(f"{case} | pair {i + 1}: Prefect / --no-prefect wall time = {ratio:.3f} without the wait for the "
+                  f"server ({lenient:.3f} without its whole start-up; "
+                  f"{pair[True]['wall_s'] / pair[False]['wall_s']:.3f} with it)")
+            sys.stdout.flush()
+        summary.append({"case": case, "ratios": ratios, "median": statistics.median(ratios)})
+    print()
+    for s in summary:
+        print(f"{s['case']}: ratio median {s['median']:.3f} over {len(s['ratios'])} pair(s):",
+              ", ".join(f"{r:.3f}" for r in s["ratios"]))
+    return summary
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--km", type=float, action="append", help="synthetic network length(s) [km]")
@@ -145,6 +231,8 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=1, help="with --dask-compare: this many 1-then-2 pairs")
     parser.add_argument("--batch", type=int, default=0,
                         help="solves per Prefect evaluate task (flow batch_size; 0 = the flow's automatic choice)")
+    parser.add_argument("--cli-compare", action="store_true",
+                        help="trackdeg run with and without Prefect, side by side (issue 13)")
     parser.add_argument("--json", type=Path, help="write the figures here")
     parser.add_argument("--single", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--dask-workers", type=int, default=0, help=argparse.SUPPRESS)
@@ -155,6 +243,12 @@ def main() -> None:
         print(json.dumps(run_case(km, args.runner, args.jobs, args.workdir, args.dask_workers, args.batch)))
         return
     cases: list[float | None] = ([] if args.no_sample else [None]) + (args.km or ([] if args.no_sample else [100.0]))
+    if args.cli_compare:
+        with tempfile.TemporaryDirectory(prefix="bench_cli_") as tmp:
+            summary = cli_compare(args.km or [20.0], args.repeat, Path(tmp))
+        if args.json:
+            args.json.write_text(json.dumps(summary, indent=1))
+        return
     rows = []
     speedups: list[dict[str, Any]] = []
     for km in cases:

@@ -3,10 +3,12 @@
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_solver.py [--repeat 7] [--skip-sweep]
         [--allocator tuned|default]
 
-1. one nominal hotspot (N1=7, N2=1, N3=25, 300 km/h, nh=1: every E_i within 0.5 %): the
-   structured method vs ``method="dense"`` side by side in this run, their runs interleaved
-   (CPU time of one core, best of --repeat structured and --repeat/3 dense runs, caches
-   cleared before every solve), and their agreement;
+1. one nominal hotspot (N1=7, N2=1, N3=25, 300 km/h, nh=1): one pass
+   (:func:`trackdeg.core.solve_pass`) of the structured method vs ``method="dense"`` side by
+   side in this run, their runs interleaved (CPU time of one core, best of --repeat structured
+   and --repeat/3 dense runs, caches cleared before every solve), and their agreement; and the
+   checked solve a user gets (``solve`` with ``harmonics=1``: the pass, its truncation check at
+   nh = 2 and the uniform-track proxy, the period check);
 2. ``trackdeg sweep`` over 10-300 km/h in 5 km/h steps (59 speeds), wall time of the whole
    command including start-up, --jobs 1 and 2;
 3. a ``measured``-mode period of 60 supports, every one different;
@@ -23,14 +25,16 @@ import subprocess
 import sys
 import tempfile
 import time
+import warnings
 from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from trackdeg.core import SolverSettings, calibrate_section_lengths, clear_caches, solve  # noqa: E402
+from trackdeg.core import SolverSettings, calibrate_section_lengths, clear_caches, solve, solve_pass  # noqa: E402
 from trackdeg.core.params import NOMINAL_SUPPORT, RAIL_PROFILES, Track, Wheel, hotspot_track  # noqa: E402
+from trackdeg.errors import ConvergenceWarning  # noqa: E402
 from trackdeg.pipeline.executors import allocator_settings, tune_allocator  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -68,25 +72,26 @@ def target1(repeat: int) -> dict:
     v = 300 / 3.6
     settings = {
         "fast": SolverSettings(harmonics=1),
-        "fast_nohist": SolverSettings(harmonics=1, histories=False),
         "dense": SolverSettings(harmonics=1, method="dense"),
-        "dense_nohist": SolverSettings(harmonics=1, method="dense", histories=False),
     }
-    solve(track, WHEEL, v, settings["fast"])  # warm imports
-    fns = {name: (lambda s=s: solve(track, WHEEL, v, s)) for name, s in settings.items()}
-    best = _interleaved(fns, repeat, {"dense": 3, "dense_nohist": 3})
-    a = solve(track, WHEEL, v, settings["fast"])
-    b = solve(track, WHEEL, v, settings["dense"])
+    solve_pass(track, WHEEL, v, 1, settings["fast"])  # warm imports
+    fns = {name: (lambda s=s: solve_pass(track, WHEEL, v, 1, s)) for name, s in settings.items()}
+    fns["checked"] = lambda: solve(track, WHEEL, v, SolverSettings(harmonics=1))
+    fns["checked_nohist"] = lambda: solve(track, WHEEL, v, SolverSettings(harmonics=1, histories=False))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)  # N3 = 25 is short at 300 km/h (the period part)
+        best = _interleaved(fns, repeat, {"dense": 3})
+    a = solve_pass(track, WHEEL, v, 1, settings["fast"])
+    b = solve_pass(track, WHEEL, v, 1, settings["dense"])
     agree = float(np.max(np.abs(a.energy - b.energy) / b.energy))
     return {
         "structured_ms": 1e3 * best["fast"],
-        "structured_without_histories_ms": 1e3 * best["fast_nohist"],
         "dense_ms": 1e3 * best["dense"],
         "speedup": best["dense"] / best["fast"],
-        "dense_without_histories_ms": 1e3 * best["dense_nohist"],
-        "speedup_without_histories": best["dense_nohist"] / best["fast_nohist"],
+        "checked_ms": 1e3 * best["checked"],
+        "checked_without_histories_ms": 1e3 * best["checked_nohist"],
         "max_rel_difference": agree,
-        "frequency_nodes": a.settings["frequency_nodes_energy"],
+        "frequency_nodes": int(a.quad_energy.omega.size),
     }
 
 
@@ -113,8 +118,9 @@ def target3(repeat: int) -> dict:
     out = {}
     for kmh in (100, 300):
         s = SolverSettings(harmonics=1)
-        solve(track, WHEEL, kmh / 3.6, s)
-        out[f"{kmh}kmh_s"] = best_cpu(lambda kmh=kmh, s=s: solve(track, WHEEL, kmh / 3.6, s), max(1, repeat // 2))
+        solve_pass(track, WHEEL, kmh / 3.6, 1, s)
+        out[f"{kmh}kmh_s"] = best_cpu(lambda kmh=kmh, s=s: solve_pass(track, WHEEL, kmh / 3.6, 1, s),
+                                      max(1, repeat // 2))
     return out
 
 
@@ -146,18 +152,18 @@ def main() -> None:
           f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}, allocator {args.allocator} "
           f"{allocator_settings() or ''}")
     t1 = target1(args.repeat)
-    print(f"[1] nominal hotspot 300 km/h nh=1: structured {t1['structured_ms']:.1f} ms CPU "
-          f"({t1['structured_without_histories_ms']:.1f} ms without histories), dense {t1['dense_ms']:.0f} ms, "
-          f"speed-up {t1['speedup']:.0f}x ({t1['speedup_without_histories']:.0f}x both without histories: "
-          f"{t1['dense_without_histories_ms']:.0f} ms dense), max rel difference {t1['max_rel_difference']:.1e}, "
-          f"{t1['frequency_nodes']} frequency nodes   (target <= 20 ms, >= 50x)")
+    print(f"[1] nominal hotspot 300 km/h nh=1, one pass: structured {t1['structured_ms']:.1f} ms CPU, dense "
+          f"{t1['dense_ms']:.0f} ms, speed-up {t1['speedup']:.0f}x, max rel difference "
+          f"{t1['max_rel_difference']:.1e}, {t1['frequency_nodes']} frequency nodes   (target <= 20 ms, >= 50x); "
+          f"the checked solve (pass + truncation check + proxy + period check) {t1['checked_ms']:.1f} ms "
+          f"({t1['checked_without_histories_ms']:.1f} ms without histories)")
     if not args.skip_sweep:
         with tempfile.TemporaryDirectory():
             t2 = target2()
         print(f"[2] sweep 10:300:5 ({t2['speeds']} speeds) wall incl. start-up: --jobs 1 {t2['jobs1_wall_s']:.2f} s, "
               f"--jobs 2 {t2['jobs2_wall_s']:.2f} s; bare start-up {t2['startup_s']:.2f} s   (target <= 2 s)")
     t3 = target3(args.repeat)
-    print(f"[3] measured period, 60 different supports, nh=1: {t3['100kmh_s'] * 1e3:.0f} ms at 100 km/h, "
+    print(f"[3] measured period, 60 different supports, one pass at nh=1: {t3['100kmh_s'] * 1e3:.0f} ms at 100 km/h, "
           f"{t3['300kmh_s'] * 1e3:.0f} ms at 300 km/h CPU   (target <= 200 ms)")
     for k, v in auto_settings().items():
         print(f"[auto] nominal r=0.25 at {k}: N1={v['n1']} N3={v['n3']} nh={v['sleeper_harmonics']} "

@@ -1,20 +1,14 @@
-"""Entrypoint ``flows/rank_network.py:rank_network`` of the deployments (``prefect.yaml``,
-:mod:`flows.deploy`): the ``rank-network`` flow of :mod:`trackdeg.orchestration.flow`, re-exported.
+"""File entrypoint ``flows/rank_network.py:rank_network`` of the ``rank-network`` flow, for
+deployments made with Prefect's own tools from a checkout of this repository: the flow of
+:mod:`trackdeg.orchestration.flow`, re-exported.
 
-Run it directly: ``python flows/rank_network.py PROFILE OPERATIONS [DB_URL] [OUT_DIR]``
-(or better ``trackdeg run``, which adds a progress bar).
+``trackdeg deploy`` does not need this file: it registers the flow by its module path,
+``trackdeg.orchestration.flow.rank_network``, which a worker imports from the installed trackdeg.
+To run the flow once, use ``trackdeg run PROFILE OPERATIONS``.
 """
 
 from __future__ import annotations
 
-import sys
-
 from trackdeg.orchestration.flow import evaluate_task, ingest_task, rank_network, recordings_task, store_task
 
 __all__ = ["evaluate_task", "ingest_task", "rank_network", "recordings_task", "store_task"]
-
-if __name__ == "__main__":
-    args = sys.argv[1:]
-    if len(args) < 2:
-        sys.exit("usage: python flows/rank_network.py PROFILE OPERATIONS [DB_URL] [OUT_DIR]")
-    rank_network(args[0], args[1], *args[2:4])

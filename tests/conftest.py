@@ -92,3 +92,13 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
                 red=True,
             )
         session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
+
+@pytest.fixture(scope="session")
+def pg_admin_url() -> str:
+    """The PostgreSQL server URL of ``TRACKDEG_TEST_PG_URL`` itself, for tests that create (and
+    drop) their own databases and roles; skips, counted like ``pg_url``, where it is unset."""
+    admin_url = os.environ.get(PG_ENV)
+    if not admin_url:
+        pytest.skip(PG_SKIP_REASON)
+    return admin_url

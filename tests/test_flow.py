@@ -1,17 +1,18 @@
 """The ``rank-network`` Prefect flow end to end (temporary local Prefect server, SQLite and
-PostgreSQL stores), ``trackdeg run``, the artifact, the deployment and the compose file."""
+PostgreSQL stores), ``trackdeg run`` (its console: quiet, ``--verbose``, one message per expected
+error, literal line ids), the artifact, and the store's password, which is never a flow parameter.
+(The deployment and the compose file: ``tests/test_compose.py``, ``tests/test_service.py``.)"""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
+import subprocess
+import sys
 from collections.abc import Iterator
 from pathlib import Path
-from types import ModuleType
 
 import pytest
-import yaml
 from typer.testing import CliRunner
 
 from trackdeg.cli.app import app
@@ -28,31 +29,14 @@ REPO = Path(__file__).resolve().parents[1]
 SMALL_KM, SMALL_SEED = 1.0, 1  # 4 sections, 10 evaluations
 
 
-def load_module(relative: str) -> ModuleType:
-    """A module of ``flows/`` by path (the repository root is not on sys.path under pytest)."""
-    path = REPO / relative
-    spec = importlib.util.spec_from_file_location(f"_trackdeg_{path.stem}", path)
-    assert spec is not None
-    assert spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 @pytest.fixture(scope="module", autouse=True)
 def _stop_temporary_server() -> Iterator[None]:
     """Stop the temporary Prefect server after this module, while pytest still captures its
     log (at interpreter exit its "Stopping" line hits a closed stream)."""
     yield
-    import time
+    from trackdeg.cli.run import stop_temporary_server
 
-    from prefect.server.api.server import SubprocessASGIServer
-
-    from trackdeg.cli.run import EPHEMERAL_DRAIN_S
-
-    time.sleep(EPHEMERAL_DRAIN_S)  # let it record the last task-run events
-    for server in list(SubprocessASGIServer._instances.values()):
-        server.stop()
+    stop_temporary_server()  # sends the last events, then stops it
 
 
 @pytest.fixture(scope="module")
@@ -169,64 +153,181 @@ def test_cli_run_bad_input_exits_2_and_touches_nothing(network: dict[str, Path],
     assert "ops.csv, row 2, column 'speed_kmh'" in bad.stderr
     assert (tmp_path / "cli.db").read_bytes() == before_db
     assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "rec").iterdir()} == before_out
-    assert not list(tmp_path.glob(".rec.staging-*"))
+    assert not list((tmp_path / "rec").glob(".staging-*"))
 
 
 def test_store_task_retries_with_back_off_and_evaluate_is_cached() -> None:
-    from trackdeg.orchestration.flow import evaluate_task, evaluation_task_cache_key, store_task
+    from trackdeg.orchestration.flow import (
+        evaluate_batch_task,
+        evaluate_task,
+        evaluation_batch_cache_key,
+        evaluation_task_cache_key,
+        store_task,
+    )
 
     assert store_task.retries == 3
     assert store_task.retry_delay_seconds == [1, 2, 4]
     assert evaluate_task.cache_key_fn is evaluation_task_cache_key
     assert evaluate_task.persist_result is True
+    assert evaluate_batch_task.cache_key_fn is evaluation_batch_cache_key
+    assert evaluate_batch_task.persist_result is True
 
 
-def test_nightly_deployment_schedule_and_parameters() -> None:
-    deploy = load_module("flows/deploy.py")
-    dep = deploy.nightly_deployment(profile="/data/x/profile.csv", db_url="postgresql+psycopg://u@h/db")
-    assert dep.name == "nightly-network-ranking"
-    assert dep.flow_name == "rank-network"
-    assert len(dep.schedules) == 1
-    assert dep.schedules[0].schedule.cron == "0 2 * * *"
-    assert dep.parameters == {"profile": "/data/x/profile.csv", "operations": "/data/network/operations.csv",
-                              "db_url": "postgresql+psycopg://u@h/db", "out_dir": "/recordings",
-                              "dask_address": None, "label": "nightly"}
-    # every parameter is one the flow accepts
+def test_solves_are_batched_at_every_size() -> None:
+    from trackdeg.orchestration.flow import MAX_BATCH_SIZE, MIN_BATCH_SIZE, auto_batch_size
+
+    assert auto_batch_size(10) == MIN_BATCH_SIZE  # 2 tasks, not 10
+    assert auto_batch_size(181) == 46  # 20 km: 4 tasks
+    assert auto_batch_size(965) == MAX_BATCH_SIZE == 200  # 100 km: 5 tasks
+    assert auto_batch_size(9432) == MAX_BATCH_SIZE  # 1,000 km: 48 tasks
+    for n in (1, 10, 30, 181, 400, 401, 965, 9432):
+        b = auto_batch_size(n)
+        assert MIN_BATCH_SIZE <= b <= MAX_BATCH_SIZE
+        assert -(-n // b) <= 4 or b == MAX_BATCH_SIZE  # never more than 2 tasks per worker below the cap
+
+
+# --------------------------------------------------------------------------------------
+# The console of ``trackdeg run`` (a real process: Prefect's console handler writes to the
+# process's stderr, which CliRunner does not capture)
+# --------------------------------------------------------------------------------------
+def trackdeg_run(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "COLUMNS": "200"}
+    env.pop("PREFECT_API_URL", None)  # its own temporary server, in the session's PREFECT_HOME
+    command = [sys.executable, "-c", "from trackdeg.cli import app; app(prog_name='trackdeg')"]
+    return subprocess.run([*command, "run", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=600, check=False)
+
+
+@pytest.mark.slow
+def test_cli_run_console_is_quiet_and_verbose_brings_the_task_lines_back(network: dict[str, Path],
+                                                                         tmp_path: Path) -> None:
+    files = [str(network["profile"]), str(network["operations"])]
+    quiet = trackdeg_run(*files, "--db", f"sqlite:///{tmp_path / 'q.db'}", "--out", str(tmp_path / "q"), cwd=tmp_path)
+    assert quiet.returncode == 0, quiet.stdout + quiet.stderr
+    both = quiet.stdout + quiet.stderr
+    assert "Top 4 hotspots, run 1" in quiet.stdout
+    assert "mcap: " in quiet.stdout
+    assert "prefect: waited " in quiet.stdout  # for its temporary server
+    for noise in ("Finished in state", "Beginning flow run", "Starting temporary server", "Stopping temporary server",
+                  "Traceback", "Error", "ERROR", "WARNING"):
+        assert noise not in both, noise
+    # the temporary server stopped only after it had recorded every task run: nothing failed in
+    # its own log either (stopping it while it wrote logged "Error flushing 1 events" + a traceback)
+    from trackdeg.cli.run import TEMPORARY_SERVER_LOG
+
+    server_log = (Path(os.environ["PREFECT_HOME"]) / TEMPORARY_SERVER_LOG).read_text()
+    assert "Error" not in server_log, server_log[-3000:]
+    assert "Traceback" not in server_log, server_log[-3000:]
+    loud = trackdeg_run(*files, "--db", f"sqlite:///{tmp_path / 'v.db'}", "--out", str(tmp_path / "v"),
+                        "--verbose", cwd=tmp_path)
+    assert loud.returncode == 0, loud.stdout + loud.stderr
+    # one line per task run: ingest, the 2 evaluate batches (cached now), store, recordings,
+    # artifact; and the flow's
+    assert loud.stderr.count("Finished in state") == 7, loud.stderr
+    assert loud.stderr.count("Task run 'evaluate-batch from") == 2, loud.stderr
+    assert "Traceback" not in loud.stderr
+    assert "rror flushing" not in loud.stderr
+    assert "rror flushing" not in (Path(os.environ["PREFECT_HOME"]) / TEMPORARY_SERVER_LOG).read_text()
+
+
+@pytest.mark.slow
+def test_cli_run_bad_input_in_prefect_mode_is_one_message(network: dict[str, Path], tmp_path: Path) -> None:
+    bad_ops = tmp_path / "ops.csv"
+    text = Path(network["operations"]).read_text().splitlines()
+    bad_ops.write_text("\n".join([text[0], text[1].replace("80.0", "-80.0", 1), *text[2:]]) + "\n")
+    res = trackdeg_run(str(network["profile"]), str(bad_ops), "--db", f"sqlite:///{tmp_path / 'b.db'}",
+                       "--out", str(tmp_path / "out"), cwd=tmp_path)
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert "ops.csv, row 2, column 'speed_kmh'" in res.stderr
+    assert res.stderr.count("error:") == 1
+    for noise in ("Traceback", "Encountered exception", "Finished in state", "InputError("):
+        assert noise not in res.stdout + res.stderr, noise
+    assert not (tmp_path / "out").exists()
+
+
+def test_cli_run_prints_user_strings_literally(tmp_path: Path) -> None:
+    files = write_network(tmp_path / "net", SMALL_KM, SMALL_SEED)
+    odd_line, odd_traffic = "[bold red]L1[/]", "[link=x]fast[/link]"
+    for key in ("profile", "operations"):
+        text = Path(files[key]).read_text().replace("L001", odd_line)
+        Path(files[key]).write_text(text.replace("high_speed", odd_traffic) if key == "operations" else text)
+    out = CliRunner().invoke(app, ["run", "--no-prefect", "--jobs", "1", str(files["profile"]),
+                                   str(files["operations"]), "--db", f"sqlite:///{tmp_path / 's.db'}",
+                                   "--out", str(tmp_path / "out")])
+    assert out.exit_code == 0, out.output
+    assert odd_line in out.stdout
+    frame = hotspots(f"sqlite:///{tmp_path / 's.db'}")
+    assert odd_line in set(frame["line_id"])
+    if odd_traffic in set(frame["worst_traffic"].head(10)):
+        assert odd_traffic in out.stdout
+
+
+# --------------------------------------------------------------------------------------
+# The store's password is never a flow parameter
+# --------------------------------------------------------------------------------------
+def _flow_run_parameters(flow_run_id: object) -> dict[str, object]:
+    from prefect.client.orchestration import get_client
+
+    with get_client(sync_client=True) as client:
+        return dict(client.read_flow_run(flow_run_id).parameters)  # type: ignore[arg-type]
+
+
+def test_flow_refuses_a_db_url_with_a_password(network: dict[str, Path], tmp_path: Path) -> None:
+    from trackdeg.errors import FlowParameterError
+    from trackdeg.orchestration.flow import rank_network, store_url
+
+    with pytest.raises(FlowParameterError, match="carries a password") as info:
+        rank_network(str(network["profile"]), str(network["operations"]),
+                     db_url="postgresql+psycopg://trackdeg:s3cret@127.0.0.1:1/store", out_dir=str(tmp_path / "out"))
+    assert "s3cret" not in str(info.value)
+    assert "db_url_secret" in str(info.value)
+    assert not (tmp_path / "out").exists()
+    with pytest.raises(FlowParameterError, match="not both"):
+        store_url("sqlite:///a.db", "some-block")
+    with pytest.raises(FlowParameterError, match="no-such-block"):
+        store_url(None, "no-such-block")
+    assert store_url(None, None) is None
+    assert store_url("sqlite:///a.db", None) == "sqlite:///a.db"
+
+
+def test_flow_reads_the_store_url_from_a_secret_block(network: dict[str, Path], tmp_path: Path) -> None:
+    from prefect.blocks.system import Secret
+
     from trackdeg.orchestration.flow import rank_network
 
-    assert set(dep.parameters) <= set(rank_network.parameters.properties)
-    with pytest.raises(TypeError, match="unknown flow parameter"):
-        deploy.nightly_deployment(profil="typo.csv")
-    entry = load_module("flows/rank_network.py")
-    assert entry.rank_network is rank_network
+    url = f"sqlite:///{tmp_path / 'secret.db'}"
+    Secret(value=url).save("trackdeg-test-store-url", overwrite=True)
+    state = rank_network(str(network["profile"]), str(network["operations"]), db_url_secret="trackdeg-test-store-url",
+                         recordings=False, return_state=True)
+    result = state.result()
+    assert len(runs(url)) == 1
+    assert runs(url)["run_key"].iloc[0] == result.run_key
+    parameters = _flow_run_parameters(state.state_details.flow_run_id)
+    assert parameters["db_url_secret"] == "trackdeg-test-store-url"
+    assert parameters.get("db_url") is None
+    assert "secret.db" not in json.dumps(parameters, default=str)
 
 
-def test_compose_file_services_images_ports_environment() -> None:
-    compose = yaml.safe_load((REPO / "docker-compose.yml").read_text())
-    services = compose["services"]
-    assert {"postgres", "prefect-server", "worker", "dask-scheduler", "dask-worker"} <= set(services)
-    assert services["postgres"]["image"].startswith("postgres:")
-    assert services["prefect-server"]["image"].startswith("prefecthq/prefect:3")
-    assert "4200:4200" in services["prefect-server"]["ports"]
-    assert "8786:8786" in services["dask-scheduler"]["ports"]
-    server_env = services["prefect-server"]["environment"]
-    assert server_env["PREFECT_API_DATABASE_CONNECTION_URL"].startswith("postgresql+asyncpg://")
-    assert server_env["PREFECT_API_DATABASE_CONNECTION_URL"].endswith("@postgres:5432/prefect")
-    worker = services["worker"]
-    assert "--type" in worker["command"]
-    assert "process" in worker["command"]
-    env = worker["environment"]
-    assert env["PREFECT_API_URL"] == "http://prefect-server:4200/api"
-    assert env["TRACKDEG_DB_URL"].startswith("postgresql+psycopg://")
-    assert env["TRACKDEG_DASK_ADDRESS"] == "tcp://dask-scheduler:8786"
-    assert env["PREFECT_SERVER_ANALYTICS_ENABLED"] == "false"
-    assert any(v.endswith(":/data/network:ro") for v in worker["volumes"])
-    assert "recordings:/recordings" in worker["volumes"]
-    assert services["dask-worker"]["image"] == worker["image"] == services["dask-scheduler"]["image"]
-    assert services["dask-worker"]["environment"]["PREFECT_API_URL"] == env["PREFECT_API_URL"]
-    from trackdeg.pipeline.executors import malloc_environment
+def test_cli_run_with_a_password_keeps_it_out_of_the_flow_parameters(network: dict[str, Path], pg_url: str,
+                                                                     tmp_path: Path) -> None:
+    """The test server trusts local connections, so a password in the URL is accepted and ignored:
+    it shows where the URL travels."""
+    import sqlalchemy as sa
+    from prefect.client.orchestration import get_client
+    from prefect.client.schemas.filters import FlowRunFilter, FlowRunFilterName
+    from prefect.client.schemas.sorting import FlowRunSort
 
-    assert malloc_environment().items() <= services["dask-worker"]["environment"].items()
-    assert {"pgdata", "recordings"} <= set(compose["volumes"])
-    init_sql = (REPO / "docker" / "initdb" / "01-databases.sql").read_text()
-    assert "CREATE DATABASE prefect" in init_sql
+    with_password = sa.make_url(pg_url).set(password="s3cret-pw").render_as_string(hide_password=False)
+    out = CliRunner().invoke(app, ["run", str(network["profile"]), str(network["operations"]), "--db", with_password,
+                                   "--out", str(tmp_path / "rec"), "--label", "password-test"])
+    assert out.exit_code == 0, out.output
+    assert "s3cret-pw" not in out.output
+    assert os.environ.get("TRACKDEG_DB_URL") is None  # put there only for the run
+    assert len(runs(pg_url)) >= 1
+    with get_client(sync_client=True) as client:
+        flow_runs = client.read_flow_runs(sort=FlowRunSort.START_TIME_DESC, limit=5,
+                                          flow_run_filter=FlowRunFilter(name=FlowRunFilterName(like_="")))
+    mine = [fr for fr in flow_runs if fr.parameters.get("label") == "password-test"]
+    assert mine, [fr.parameters for fr in flow_runs]
+    assert mine[0].parameters.get("db_url") is None
+    assert "s3cret-pw" not in json.dumps([fr.parameters for fr in flow_runs], default=str)

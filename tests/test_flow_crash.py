@@ -1,6 +1,6 @@
 """Crash and re-run: a ``rank-network`` run killed part-way (SIGKILL, a real subprocess) and run
 again gives the result of an uninterrupted run, writes the run once, and re-solves only what
-the killed run had not finished (the evaluate tasks' persisted cache)."""
+the killed run had not finished (the evaluate-batch tasks' persisted cache: whole batches)."""
 
 from __future__ import annotations
 
@@ -20,18 +20,23 @@ from trackdeg.testing.synthetic import write_network
 
 # 2 km, seed 1: 8 sections, 21 evaluations
 CRASH_KM, CRASH_SEED = 2.0, 1
+#: Solves per evaluate-batch task: 7 batches.
+BATCH = 3
 #: Extra seconds per solve in the first (killed) run, so that it is part-way when killed.
 SLOW_SOLVE_S = 0.25
-#: Kill once this many evaluate results are in the task cache.
-KILL_AFTER = 6
+#: Kill once this many batch results are in the task cache.
+KILL_AFTER = 2
 
-# Runs the flow in a fresh interpreter. argv: profile operations db out counter slow_s.
+# Runs the flow in a fresh interpreter. argv: profile operations db out counter slow_s batch.
 # evaluate_section is wrapped to count the solves that really run (a cached task does not
-# call it) and, for the first run, to be slow.
+# call it) and, for the first run, to be slow; one local worker, so that the batches solve in
+# this process (where the wrapper is).
 SCRIPT = """
 import sys, time
 from trackdeg.pipeline import steps as pipeline
-profile, operations, db, out, counter, slow = sys.argv[1:7]
+import trackdeg.orchestration.flow as flows
+flows.LOCAL_WORKERS = 1
+profile, operations, db, out, counter, slow, batch = sys.argv[1:8]
 inner = pipeline.evaluate_section
 
 def counted(section, traffic, *args, **kwargs):
@@ -43,9 +48,10 @@ def counted(section, traffic, *args, **kwargs):
 
 pipeline.evaluate_section = counted
 from trackdeg.orchestration.flow import rank_network
-result = rank_network(profile, operations, db_url=db, out_dir=out)
-print("RUN", result.run_id, result.created)
-time.sleep(2)  # let the temporary server record the last events
+result = rank_network(profile, operations, db_url=db, out_dir=out, batch_size=int(batch))
+print("RUN", result.run_id, result.created, result.run_key)
+from trackdeg.cli.run import stop_temporary_server
+stop_temporary_server()  # sends the last events first
 """
 
 
@@ -61,7 +67,7 @@ def run_env(tmp: Path) -> dict[str, str]:
 
 def start(tmp: Path, files: dict[str, Path], url: str, counter: Path, slow: float) -> subprocess.Popen[str]:
     args = [sys.executable, "-c", SCRIPT, str(files["profile"]), str(files["operations"]), url,
-            str(tmp / "out"), str(counter), str(slow)]
+            str(tmp / "out"), str(counter), str(slow), str(BATCH)]
     # own session: SIGKILL to the group also ends the temporary Prefect server it started
     return subprocess.Popen(args, env=run_env(tmp), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True)
@@ -78,12 +84,13 @@ def test_killed_run_reruns_to_the_same_result_reusing_finished_solves(tmp_path: 
     mapped = pipeline.load_and_map(files["profile"], files["operations"])
     n_jobs = len(pipeline.evaluation_jobs(mapped))
     assert n_jobs == 21
+    n_batches = -(-n_jobs // BATCH)
 
     first_counter = tmp_path / "first.txt"
     proc = start(tmp_path, files, url, first_counter, SLOW_SOLVE_S)
     deadline = time.monotonic() + 90
     try:
-        while len(list((tmp_path / "cache").glob("evaluate-*"))) < KILL_AFTER:
+        while len(list((tmp_path / "cache").glob("evaluate-batch-*"))) < KILL_AFTER:
             assert proc.poll() is None, f"the run ended before it was killed:\n{proc.stdout.read()}"  # type: ignore[union-attr]
             assert time.monotonic() < deadline, "no evaluate results cached within 90 s"
             time.sleep(0.05)
@@ -92,9 +99,9 @@ def test_killed_run_reruns_to_the_same_result_reusing_finished_solves(tmp_path: 
         proc.wait(timeout=30)
         proc.stdout.close()  # type: ignore[union-attr]
     assert proc.returncode == -signal.SIGKILL
-    cached = len(list((tmp_path / "cache").glob("evaluate-*")))
+    cached = len(list((tmp_path / "cache").glob("evaluate-batch-*")))
     done_before_kill = len(lines(first_counter))
-    assert KILL_AFTER <= cached < n_jobs
+    assert KILL_AFTER <= cached < n_batches
     assert not (tmp_path / "out").exists(), "nothing recorded by the killed run"
 
     second_counter = tmp_path / "second.txt"
@@ -103,11 +110,11 @@ def test_killed_run_reruns_to_the_same_result_reusing_finished_solves(tmp_path: 
     assert proc.returncode == 0, output
     assert "RUN 1 True" in output
     resolved = lines(second_counter)
-    # only the solves the killed run had not cached ran again, each once (a result file being
-    # written at the instant of the kill may be unreadable and its solve run again: + 1)
-    assert n_jobs - cached <= len(resolved) <= n_jobs - cached + 1, output
+    # only the batches the killed run had not cached ran again, each solve once (a result file
+    # being written at the instant of the kill may be unreadable and its batch run again: + 1)
+    assert BATCH * (n_batches - cached) <= len(resolved) <= BATCH * (n_batches - cached + 1), output
     assert len(set(resolved)) == len(resolved)
-    assert cached >= done_before_kill - 2  # a solve may finish between its count and its cache write
+    assert BATCH * cached >= done_before_kill - BATCH  # a batch may finish between its count and its cache write
 
     # the same as an uninterrupted run, stored once
     ref_url = f"sqlite:///{tmp_path / 'ref.db'}"
@@ -122,4 +129,5 @@ def test_killed_run_reruns_to_the_same_result_reusing_finished_solves(tmp_path: 
     assert stored["run_key"].iloc[0] == reference.run_key
     assert stored["n_evaluations"].iloc[0] == n_jobs
     assert got["hotspot_key"].is_unique
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["run-1.mcap", "run-1.rrd"]
+    stem = f"run-1-{reference.run_key[:8]}"
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [f"{stem}.mcap", f"{stem}.rrd"]

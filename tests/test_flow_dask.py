@@ -94,7 +94,10 @@ def test_dask_task_runner_gives_the_default_ranking(prefect_api: str, tmp_path: 
                                           f"sqlite:///{tmp_path / 'ref.db'}", tmp_path / "ref", recordings=False)
     assert result.run_key == reference.run_key
     assert result.n_evaluations == reference.n_evaluations == 10
-    assert len(list(cache.glob("evaluate-*"))) == 10, "every solve ran as a cached Prefect task"
+    from trackdeg.pipeline.executors import dask_batch_size
+
+    n_batches = -(-10 // dask_batch_size(10, 2))  # batches sized for the cluster's 2 threads
+    assert len(list(cache.glob("evaluate-batch-*"))) == n_batches, "every batch ran as a cached Prefect task"
     got, want = hotspots(dask_url), hotspots(f"sqlite:///{tmp_path / 'ref.db'}")
     assert list(got["hotspot_key"]) == list(want["hotspot_key"])
     assert list(got["score_J_per_year"]) == pytest.approx(list(want["score_J_per_year"]), rel=1e-12)

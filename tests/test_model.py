@@ -23,11 +23,17 @@ from trackdeg.core.dynamics import support_dynamic_stiffness
 from trackdeg.core.indicators import degradation_differences, end_deviation, indicators
 from trackdeg.core.kernels import harmonic_count
 from trackdeg.core.params import NOMINAL_SUPPORT, RAIL_PROFILES, Rail, Support, Track, Wheel, hotspot_track
+from trackdeg.core.passes import solve_pass
 from trackdeg.core.receptance import receptance
 from trackdeg.core.solution import SolverSettings
 from trackdeg.core.solver import solve
 from trackdeg.core.structured_kernel import StructuredKernel
 from trackdeg.errors import ConvergenceWarning, ParameterError
+
+# The physics tests below read the numbers of nh = 1 solves whose truncation estimate is near
+# or above the 0.5 % tolerance (flagged with a ConvergenceWarning); the convergence tests
+# assert `converged` and the warnings explicitly (pytest.warns records regardless).
+pytestmark = pytest.mark.filterwarnings("ignore::trackdeg.errors.ConvergenceWarning")
 
 RAIL = RAIL_PROFILES["54E1"]
 WHEEL = Wheel()
@@ -206,17 +212,20 @@ def test_solve_with_clean_ends_lengthens_a_short_period() -> None:
     assert n1 >= 3
     assert (result.settings["n1"], result.settings["n3"]) == (n1, n3)
     assert end_deviation(result.energy, result.uniform_energy) <= 0.005
-    assert result.converged
+    # the period part of its error is the §3.2 end deviation (nh = 1's truncation is its own part)
+    assert result.settings["period_error"] == pytest.approx(result.settings["end_deviation"])
+    assert result.settings["period_check"] == "ends"
     # only the wake side grows when upstream=False (N1 = 7 is long enough upstream)
     wake, m1, m3 = solve_with_clean_ends(build, 7, 4, WHEEL, speed, NH1, tolerance=0.005, max_extensions=6,
                                          upstream=False)
     assert m1 == 7
     assert m3 > 4
     assert end_deviation(wake.energy, wake.uniform_energy) <= 0.005
-    with pytest.warns(ConvergenceWarning, match="too short"):
+    with pytest.warns(ConvergenceWarning, match="lengthen N1/N3"):
         short, k1, k3 = solve_with_clean_ends(build, 3, 4, WHEEL, speed, NH1, tolerance=0.005, max_extensions=0)
     assert (k1, k3) == (3, 4)
     assert not short.converged
+    assert short.settings["period_error"] > 0.005
 
 
 def test_result_indicators_consistent() -> None:
@@ -293,16 +302,15 @@ def test_structured_cases_cover_every_kernel_path() -> None:
 def test_dense_and_structured_agree_full_size() -> None:
     """The paper's period (N = 33) with two sleeper harmonics (Nt = 82, 165 x 165 dense)."""
     track = nominal_hotspot([0.25])
-    s = dict(harmonics=2, histories=False)
-    a = solve(track, WHEEL, 200 * KMH, SolverSettings(**s), with_uniform=False)
-    b = solve(track, WHEEL, 200 * KMH, SolverSettings(method="dense", **s), with_uniform=False)
+    a = solve_pass(track, WHEEL, 200 * KMH, 2, SolverSettings(histories=False))
+    b = solve_pass(track, WHEEL, 200 * KMH, 2, SolverSettings(method="dense", histories=False))
     np.testing.assert_allclose(a.energy, b.energy, rtol=1e-8)
 
 
 def test_fully_hanging_sleeper() -> None:
     """r = 0: no ballast contact (k_b = c_b = 0): its damper dissipates nothing, and the
     support after it takes the load (docs/MODEL.md, "Reference values")."""
-    r = solve(nominal_hotspot([0.0], 7, 45), WHEEL, 300 * KMH, NH1)
+    r = solve(nominal_hotspot([0.0], 7, 45), WHEEL, 300 * KMH, SolverSettings(histories=False))
     assert r.energy[7] == 0.0
     assert r.energy[8] > 5 * r.uniform_energy
     assert r.converged
@@ -312,12 +320,12 @@ def test_fully_hanging_sleeper() -> None:
 @pytest.mark.parametrize("speed_kmh", [30.0, 140.0, 300.0])
 def test_dense_and_structured_agree(name: str, speed_kmh: float) -> None:
     track = CASES[name]()
-    a = solve(track, WHEEL, speed_kmh * KMH, SolverSettings(harmonics=1, method="structured"), with_uniform=False)
-    b = solve(track, WHEEL, speed_kmh * KMH, SolverSettings(harmonics=1, method="dense"), with_uniform=False)
+    a = solve_pass(track, WHEEL, speed_kmh * KMH, 1, SolverSettings(method="structured"))
+    b = solve_pass(track, WHEEL, speed_kmh * KMH, 1, SolverSettings(method="dense"))
     np.testing.assert_allclose(a.energy, b.energy, rtol=1e-8)
     # both methods watch the same diag(Theta), so they refine the same frequency panels and
     # agree to rounding (measured: E_i 2.4e-13, force harmonics 3.6e-11 N at worst)
-    np.testing.assert_allclose(a.contact_force_harmonics, b.contact_force_harmonics, rtol=1e-8, atol=1e-8)
+    np.testing.assert_allclose(a.F, b.F, rtol=1e-8, atol=1e-8)
 
 
 # ------------------------------------------------------------------------- convergence
@@ -329,8 +337,8 @@ def test_one_sleeper_harmonic_within_half_a_percent(speed_kmh: float) -> None:
     """nh = 1 (Nt = 49 for N = 33) puts every E_i within 0.5 % of nh = 8: the basis of the
     pipeline's default. (Measured: 0.37 % at 100 km/h, 0.27 % at 300 km/h.)"""
     track = nominal_hotspot([0.25])
-    coarse = solve(track, WHEEL, speed_kmh * KMH, NH1, with_uniform=False).energy
-    fine = solve(track, WHEEL, speed_kmh * KMH, SolverSettings(harmonics=8), with_uniform=False).energy
+    coarse = solve_pass(track, WHEEL, speed_kmh * KMH, 1, NH1).energy
+    fine = solve_pass(track, WHEEL, speed_kmh * KMH, 8, NH1).energy
     assert np.max(np.abs(coarse - fine) / fine) < 0.005
 
 
@@ -340,7 +348,7 @@ def test_automatic_harmonics_meet_the_tolerance(speed_kmh: float) -> None:
     fine (nh = 8) solution; its estimate is not below the true error."""
     track = nominal_hotspot([0.25], 7, 35)
     r = solve(track, WHEEL, speed_kmh * KMH, SolverSettings())
-    fine = solve(track, WHEEL, speed_kmh * KMH, SolverSettings(harmonics=8), with_uniform=False).energy
+    fine = solve_pass(track, WHEEL, speed_kmh * KMH, 8, NH1).energy
     true_error = np.max(np.abs(r.energy - fine) / fine)
     assert r.converged
     assert r.settings["truncation_error"] is not None
@@ -476,5 +484,5 @@ def test_solve_hotspot_chooses_lengths_that_meet_the_end_criterion() -> None:
     r = solve_hotspot(RAIL, NOMINAL_SUPPORT, [0.5, 0.25], WHEEL, 200 * KMH, sleeper_spacing=0.6, settings=NH1)
     n1, n3 = calibrate_section_lengths(RAIL, NOMINAL_SUPPORT, [0.5, 0.25], WHEEL, 200 * KMH, sleeper_spacing=0.6)
     assert (r.settings["n1"], r.settings["n2"], r.settings["n3"]) == (n1, 2, n3)
-    assert r.converged
-    assert r.settings["end_deviation"] <= 0.005
+    # the calibrated lengths leave the period PERIOD_SHARE of the tolerance (at nh = 1)
+    assert r.settings["end_deviation"] <= 0.25 * 0.005 * 1.1

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-CASE = ROOT / "data" / "cases" / "nominal_r025_300_nh1.json"
+CASE = ROOT / "data" / "cases" / "nominal_r025_300.json"  # automatic (checked) harmonics: converged
 #: packages of the service extra that a solver-only install must not pull in
 SERVICE_PACKAGES = ("pandas", "matplotlib", "pyarrow", "sqlalchemy", "alembic", "psycopg", "psycopg-binary", "prefect",
                     "prefect-dask", "distributed", "dask", "mcap", "rerun-sdk", "pydantic-settings")

@@ -77,10 +77,12 @@ def test_recordings_are_written_and_match_the_store(local_run: tuple[str, Path, 
 
     url, out_dir, result = local_run
     assert result.recordings is not None
-    assert result.recordings.mcap == out_dir / f"run-{result.run_id}.mcap"
+    stem = f"run-{result.run_id}-{result.run_key[:8]}"  # two stores into one folder: the run key tells them apart
+    assert result.recordings.mcap == out_dir / f"{stem}.mcap"
     assert result.recordings.rrd.is_file()
-    assert sorted(p.name for p in out_dir.iterdir()) == [f"run-{result.run_id}.mcap", f"run-{result.run_id}.rrd"]
-    assert not list(out_dir.parent.glob(".out.staging-*")), "the staging folder is removed"
+    # nothing else: the staging folder (inside out_dir) is gone, nothing was staged beside it
+    assert sorted(p.name for p in out_dir.iterdir()) == [f"{stem}.mcap", f"{stem}.rrd"]
+    assert sorted(p.name for p in out_dir.parent.iterdir()) == ["out", "store.db"]
     messages = read_mcap(result.recordings.mcap)
     summary = messages["/run/summary"][0]
     assert summary["run_id"] == result.run_id
@@ -98,7 +100,7 @@ def test_recordings_are_written_and_match_the_store(local_run: tuple[str, Path, 
 
 def test_evaluate_section_is_pure_and_picklable(network: dict[str, Path]) -> None:
     mapped = steps.load_and_map(network["profile"], network["operations"])
-    section, traffic = steps.evaluation_jobs(mapped)[0]
+    section, traffic, _ = steps.evaluation_jobs(mapped)[0]
     a = steps.evaluate_section(section, traffic)
     b = pickle.loads(pickle.dumps(steps.evaluate_section(*pickle.loads(pickle.dumps((section, traffic))))))
     assert replace(a, solve_s=0.0) == replace(b, solve_s=0.0)
@@ -181,7 +183,7 @@ def test_one_pass_mapping_gives_the_sections_of_a_second_pass(network: dict[str,
     one = steps.load_and_map(network["profile"], network["operations"], mapper=map)
     two = map_network(network["profile"], network["operations"])  # the calibrations are cached now
     assert len(one.sections) == len(two.sections) > 0
-    _, traffic = steps.evaluation_jobs(one)[0]
+    _, traffic, _ = steps.evaluation_jobs(one)[0]
     for a, b in zip(one.sections, two.sections, strict=True):
         assert (a.key, a.direction, a.n1, a.n3) == (b.key, b.direction, b.n1, b.n3)
         assert steps.evaluation_cache_key(a, traffic) == steps.evaluation_cache_key(b, traffic)
@@ -239,20 +241,25 @@ def test_mcap_falls_back_to_this_process_when_the_cluster_fails(network: dict[st
     assert got.keys() == want.keys()
     for topic in want.keys() - {"/run/summary"}:
         assert got[topic] == want[topic], topic
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [f"run-{again.run_id}.mcap",
-                                                                   f"run-{again.run_id}.rrd"]
+    stem = f"run-{again.run_id}-{again.run_key[:8]}"
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [f"{stem}.mcap", f"{stem}.rrd"]
 
 
 def test_cache_key_is_a_content_key(network: dict[str, Path]) -> None:
     mapped = steps.load_and_map(network["profile"], network["operations"])
     jobs = steps.evaluation_jobs(mapped)
-    keys = [steps.evaluation_cache_key(s, t) for s, t in jobs]
+    keys = [steps.evaluation_cache_key(s, t, group=g) for s, t, g in jobs]
     assert len(set(keys)) == len(keys)
     again = steps.load_and_map(network["profile"], network["operations"])
-    assert keys == [steps.evaluation_cache_key(s, t) for s, t in steps.evaluation_jobs(again)]
-    s, t = jobs[0]
-    assert steps.evaluation_cache_key(s, replace(t, speed=t.speed * 1.01)) != keys[0]
-    assert steps.evaluation_cache_key(s, t, replace(steps.PIPELINE_SOLVER_SETTINGS, harmonics=2)) != keys[0]
+    assert keys == [steps.evaluation_cache_key(s, t, group=g) for s, t, g in steps.evaluation_jobs(again)]
+    s, t, g = jobs[0]
+    assert g is not None
+    assert steps.evaluation_cache_key(s, replace(t, speed=t.speed * 1.01), group=g) != keys[0]
+    assert steps.evaluation_cache_key(s, t, replace(steps.PIPELINE_SOLVER_SETTINGS, harmonics=2), g) != keys[0]
+    # the job's group harmonics are part of the key: another nh or estimate is another result
+    assert steps.evaluation_cache_key(s, t, group=replace(g, harmonics=g.harmonics + 1)) != keys[0]
+    assert steps.evaluation_cache_key(s, t, group=replace(g, truncation_estimate=g.truncation_estimate / 2)) != keys[0]
+    assert steps.evaluation_cache_key(s, t) != keys[0]  # automatic harmonics
 
 
 def test_bad_input_leaves_store_and_output_untouched(network: dict[str, Path], tmp_path: Path) -> None:
@@ -315,9 +322,9 @@ def test_too_short_section_is_lengthened_for_its_class(network: dict[str, Path])
     sleeper list."""
     mapped = steps.load_and_map(network["profile"], network["operations"], n1=2, n3=3)
     jobs = steps.evaluation_jobs(mapped)
-    section, traffic = max(jobs, key=lambda j: j[1].speed)
+    section, traffic, group = max(jobs, key=lambda j: j[1].speed)
     short = section.track.n_supports
-    out = steps.evaluate_section(section, traffic)
+    out = steps.evaluate_section(section, traffic, group=group)
     assert out.converged
     assert len(out.sleepers) > short
     degraded = [out.sleepers[i] for i in range(len(out.sleepers))

@@ -45,6 +45,9 @@ from trackdeg.units import N_PER_KN, kmh_to_m_per_s
 runner = CliRunner()
 
 N1, N3 = 7, 25  # nominal supports before / after the degraded one (the solver's section layout)
+# issue 14: the nh = 1 solves below carry their truncation check and are flagged (a warning); the
+# recordings carry `converged` either way
+pytestmark = pytest.mark.filterwarnings("ignore::trackdeg.errors.ConvergenceWarning")
 SPACING_M = NOMINAL_SLEEPER_SPACING
 HOSTILE = "../../etc"
 
@@ -673,9 +676,11 @@ def test_run_records_top_is_the_store_ranking(tmp_path: Path, run: dict) -> None
     assert (summary.run_id, summary.n_tracks, summary.n_hotspots, summary.n_evaluations) == (5, 1, 2, 2)
     assert summary.created_at == datetime(2026, 12, 14, 20, tzinfo=UTC)
     assert summary.timings == {"solve_s": 1.5}
-    # the store's ranking: the `down` section has twice the MDD at the same traffic
-    assert [(r["rank"], r["hotspot_id"], r["direction"]) for r in summary.top] == [(1, 42, "down"), (2, 41, "up")]
+    # the store's ranking (issue 15): the two directions are one physical hotspot, ranked once,
+    # under its worst direction (the `down` section has twice the MDD at the same traffic)
+    assert [(r["rank"], r["hotspot_id"], r["direction"]) for r in summary.top] == [(1, 42, "down")]
     assert [r["score_J_per_year"] for r in summary.top] == [s.score_J_per_year for s in ranking]
+    assert ranking[0].score_J_per_year == pytest.approx(3 * e.mdd_J * e.axles_per_day * 365, rel=1e-12)
     assert records == evaluations
     np.testing.assert_array_equal(tracks[0].stiffness_MN_per_m, t.stiffness_MN_per_m)
     paths = rec.recording_paths(tmp_path, summary.run_id)

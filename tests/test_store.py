@@ -485,7 +485,7 @@ def test_documented_queries_run(store_url: str, small: SyntheticRun) -> None:
     finally:
         engine.dispose()
     for query, rows in results:
-        if "NOT e.converged" in query:
+        if re.search(r"NOT (e\.)?converged", query):
             assert rows == []  # every synthetic evaluation converged
         else:
             assert rows, query

@@ -220,3 +220,46 @@ class StudyDataError(TrackdegError, KeyError):
 class StoreQueryError(StoreError, ValueError):
     """A read of the store was asked for with an invalid argument (for example ``top < 1`` in
     :func:`trackdeg.store.hotspots` or :func:`trackdeg.store.network_hotspots`)."""
+
+
+# --------------------------------------------------------------------------------------
+# Deployment (the nightly service)
+# --------------------------------------------------------------------------------------
+class DeploymentError(TrackdegError):
+    """The nightly deployment cannot be registered or served: no Prefect API
+    (``PREFECT_API_URL`` unset for ``trackdeg deploy`` / ``serve``), a server that does not answer, a work
+    pool of that name that is not a process pool, or an invalid ``--cron`` / ``--db`` value."""
+
+
+class StoreFileError(StoreConnectionError):
+    """The SQLite file named as the store is not a trackdeg store: not a SQLite database at all
+    (any other file, a damaged database), a directory, or a SQLite database of some other
+    program (tables, but no trackdeg schema). ``path`` is the file."""
+
+    def __init__(self, path: str, problem: str) -> None:
+        self.path = path
+        self.problem = problem
+        super().__init__(f"{path}: not a trackdeg store: {problem}")
+
+
+# --------------------------------------------------------------------------------------
+# The network run's targets and the flow's parameters
+# --------------------------------------------------------------------------------------
+class OutputDirError(TrackdegError, ValueError):
+    """The output folder of a run (``--out``, ``TRACKDEG_OUT_DIR``, the flow's ``out_dir``)
+    cannot take the recordings: it is a file, it cannot be created (a parent is a file or not
+    writable) or it is not writable. Raised before any solve."""
+
+
+class FlowParameterError(TrackdegError, ValueError):
+    """A parameter of the ``rank-network`` flow is refused: a ``db_url`` that carries a password
+    (flow parameters are stored in the Prefect database and shown in its UI; pass the name of a
+    Prefect ``Secret`` block in ``db_url_secret``, or set ``TRACKDEG_DB_URL`` where the flow runs),
+    both ``db_url`` and ``db_url_secret``, or a ``Secret`` block that cannot be loaded or holds
+    no URL."""
+
+
+class MissingCoordinatesError(TrackdegError, ValueError):
+    """A map output (``trackdeg worklist --format geojson``) asked of hotspots without
+    coordinates: neither the profile's ``longitude_deg`` / ``latitude_deg`` nor a geometry file
+    (``--geometry``) places them. The message says what is needed."""

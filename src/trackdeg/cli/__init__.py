@@ -8,7 +8,7 @@ solver commands run on a solver-only install.
 """
 
 from trackdeg.cli.app import EXIT_BAD_INPUT, app, fail
-from trackdeg.cli import solver, ingest, store, study, replay, run  # noqa: F401  (registers the commands)
+from trackdeg.cli import solver, ingest, store, worklist, study, replay, run, deploy  # noqa: F401  (registers the commands)
 
 __all__ = ["EXIT_BAD_INPUT", "EXTRA_OF_PACKAGE", "app", "fail", "main"]
 

@@ -29,6 +29,8 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    # click's plain help: typer's rich help labels every flag "<bool>" (typer 0.29)
+    rich_markup_mode=None,
 )
 
 EXIT_BAD_INPUT = 2
@@ -38,3 +40,25 @@ def fail(message: str, code: int = EXIT_BAD_INPUT) -> typer.Exit:
     """Print ``message`` to stderr and return the Exit to raise (``raise fail(...)``)."""
     typer.echo(f"error: {message}", err=True)
     return typer.Exit(code)
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        from importlib.metadata import PackageNotFoundError, version
+
+        from trackdeg.core import SOLVER_VERSION
+
+        try:
+            installed = version("trackdeg")
+        except PackageNotFoundError:  # a source tree on sys.path, not installed
+            installed = "unknown (not installed)"
+        typer.echo(f"trackdeg {installed} (solver {SOLVER_VERSION})")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _main(
+    version: bool = typer.Option(False, "--version", callback=_print_version, is_eager=True,
+                                 help="Print the version and exit."),
+) -> None:
+    """Ballast degradation hotspots from the Sadri, Lu & Steenbergen (2019) track model."""

@@ -1,6 +1,9 @@
 """``make demo``: rank the hotspots of the sample network (``data/sample/``) with the
-``rank-network`` Prefect flow into a SQLite store under ``out/``, print the top-10 hotspots
-and the paths of the run's MCAP and Rerun recordings.
+``rank-network`` Prefect flow into the store every other command reads by default
+(``TRACKDEG_DB_URL``, else ``sqlite:///trackdeg.db`` in the working directory), so a plain
+``trackdeg hotspots``, ``trackdeg worklist`` or ``trackdeg report --html`` afterwards shows the
+run; print the top-10 hotspots, the store, the paths of the run's MCAP and Rerun recordings
+(under ``out/``) and those next commands.
 
 Runs offline with a temporary local Prefect server (``PREFECT_HOME`` = ``.prefect/`` in the
 working directory). A second ``make demo`` finds the run in the store (same inputs, same run
@@ -16,9 +19,8 @@ from trackdeg.cli.run import configure_prefect_environment, print_result, run_ne
 
 #: The sample network shipped with the repository.
 SAMPLE_DIR = Path(__file__).resolve().parents[3] / "data" / "sample"
-#: Where the demo writes its store and recordings (git-ignored).
+#: Where the demo writes its recordings (git-ignored); the store is the default one.
 DEMO_OUT = Path("out")
-DEMO_DB_URL = f"sqlite:///{DEMO_OUT / 'demo.db'}"
 
 
 def main() -> None:
@@ -26,10 +28,15 @@ def main() -> None:
     t0 = time.perf_counter()
     configure_prefect_environment()
     DEMO_OUT.mkdir(parents=True, exist_ok=True)
-    print(f"trackdeg demo: ranking the hotspots of {SAMPLE_DIR} into {DEMO_DB_URL}")
-    result = run_network(SAMPLE_DIR / "profile.csv", SAMPLE_DIR / "operations.csv", db=DEMO_DB_URL,
+    from trackdeg.io.settings import mask_url, resolve_db_url
+
+    db_url = resolve_db_url(None)  # the store a plain `trackdeg hotspots` reads
+    print(f"trackdeg demo: ranking the hotspots of {SAMPLE_DIR} into {mask_url(db_url)}")
+    result = run_network(SAMPLE_DIR / "profile.csv", SAMPLE_DIR / "operations.csv", db=db_url,
                          out=DEMO_OUT, label="make demo")
     print_result(result)
+    print(f"store: {mask_url(db_url)} (run {result.run_id}); next: trackdeg hotspots, trackdeg worklist, "
+          f"trackdeg report --html --out {DEMO_OUT}")
     print(f"demo wall time {time.perf_counter() - t0:.1f} s; replay with: trackdeg replay {result.recordings.rrd}"
           if result.recordings is not None else f"demo wall time {time.perf_counter() - t0:.1f} s")
 

@@ -2,12 +2,14 @@
 
 Where a display exists (``DISPLAY`` or ``WAYLAND_DISPLAY`` set) the Rerun viewer that ships with
 ``rerun-sdk`` is started on the file; otherwise (or with ``--print``) the command checks the file
-and prints how to open it elsewhere, and exits 0. A missing or invalid file exits with code 2.
+and prints how to open it elsewhere, and exits 0. A missing file, a directory or a file that is
+no Rerun recording exits with code 2, the path shown literally (control characters escaped).
 """
 
 from __future__ import annotations
 
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -44,14 +46,15 @@ def _launch_viewer(command: list[str]) -> int:
 
 
 def _instructions(path: Path) -> str:
+    arg = shlex.quote(str(path))  # a path with spaces or quotes pastes into a shell as it is
     return "\n".join(
         [
             f"{path}: no display here (DISPLAY and WAYLAND_DISPLAY are unset).",
             "Open it on a machine with a display:",
-            f"    rerun {path}",
+            f"    rerun {arg}",
             "or inspect it headless:",
-            f"    rerun rrd stats {path}",
-            f"    rerun rrd print {path}",
+            f"    rerun rrd stats {arg}",
+            f"    rerun rrd print {arg}",
         ]
     )
 
@@ -64,15 +67,17 @@ def replay(
     ] = False,
 ) -> None:
     """Open a run's Rerun recording in the viewer (where a display exists), else say how to open it."""
+    from trackdeg.cli.ingest import check_input_files, printable
     from trackdeg.errors import RecordingError
     from trackdeg.io.recordings import check_rrd
 
+    check_input_files(recording)
     try:
         check_rrd(recording)
     except RecordingError as err:
-        raise fail(str(err)) from err
+        raise fail(printable(err)) from err
     if print_only or not has_display():
-        typer.echo(_instructions(recording))
+        typer.echo(_instructions(Path(printable(recording))))
         return
     code = _launch_viewer(viewer_command(recording))
     if code != 0:

@@ -2,8 +2,11 @@
 the hotspot store on the command line.
 
 The database is ``--db URL``, else ``TRACKDEG_DB_URL``, else ``sqlite:///trackdeg.db``
-(:func:`trackdeg.io.settings.resolve_db_url`). A bad URL, an unreachable database or a store
-without schema exits with code 2 and one message without password.
+(:func:`trackdeg.io.settings.resolve_db_url`). A bad URL or unsupported driver, an unreachable
+database, a file that is no trackdeg store, or a store without schema exits with code 2 and one
+message without password. The table views show ids and labels literally, control characters
+escaped (:func:`trackdeg.cli.ingest.printable`); ``--json`` and ``--csv`` give the values as
+stored.
 """
 
 from __future__ import annotations
@@ -18,10 +21,11 @@ from typing import Annotated, Any, TypeVar
 import typer
 
 from trackdeg.cli.app import app, fail
+from trackdeg.cli.ingest import printable
 
 T = TypeVar("T")
 
-db_app = typer.Typer(help="The hotspot store's schema.", no_args_is_help=True)
+db_app = typer.Typer(help="The hotspot store's schema.", no_args_is_help=True, rich_markup_mode=None)
 app.add_typer(db_app, name="db")
 
 DbOption = Annotated[
@@ -51,6 +55,7 @@ TABLE_COLUMNS = (
     "worst_traffic",
     "mdd_J",
     "score_J_per_year",
+    "trend",
 )
 
 
@@ -64,14 +69,14 @@ def _store_call(func: Callable[..., T], *args: Any, **kwargs: Any) -> T:
         raise fail(str(err)) from None
 
 
-def _jsonable(value: Any) -> Any:
+def jsonable(value: Any) -> Any:
     """``value`` as a JSON value (NaN and missing become null, datetimes ISO 8601)."""
     if isinstance(value, datetime):
         return value.isoformat()
     if isinstance(value, float) and not math.isfinite(value):
         return None
     if hasattr(value, "item"):  # numpy scalars
-        return _jsonable(value.item())
+        return jsonable(value.item())
     if value is None or isinstance(value, str | int | float | bool):
         return value
     try:
@@ -84,8 +89,20 @@ def _jsonable(value: Any) -> Any:
     return str(value)
 
 
-def _records_json(frame: Any) -> str:
-    records = [{k: _jsonable(v) for k, v in row.items()} for row in frame.to_dict(orient="records")]
+def table_text(frame: Any) -> str:
+    """``frame`` as the console table: text cells through :func:`printable` (one line per row)."""
+    import pandas as pd
+
+    shown = frame.copy()
+    for column in shown.columns:
+        if not (pd.api.types.is_object_dtype(shown[column]) or pd.api.types.is_string_dtype(shown[column])):
+            continue
+        shown[column] = shown[column].map(lambda v: printable(v) if isinstance(v, str) else v)
+    return str(shown.to_string(index=False))
+
+
+def records_json(frame: Any) -> str:
+    records = [{k: jsonable(v) for k, v in row.items()} for row in frame.to_dict(orient="records")]
     return json.dumps(records, indent=2)
 
 
@@ -125,8 +142,10 @@ def hotspots_command(
         frame = _store_call(network_hotspots, resolve_db_url(db), top=top, line=line)
     else:
         frame = _store_call(hotspots, resolve_db_url(db), run=run, top=top, line=line)
+    if not as_csv:  # the CSV is the view's columns exactly; the table and JSON add the trend
+        frame = _with_trend(frame, resolve_db_url(db))
     if as_json:
-        typer.echo(_records_json(frame))
+        typer.echo(records_json(frame))
     elif as_csv:
         typer.echo(frame.to_csv(index=False), nl=False)
     elif frame.empty:
@@ -135,7 +154,23 @@ def hotspots_command(
         run_ids = sorted(set(frame["run_id"]))
         typer.echo(f"run(s) {', '.join(str(r) for r in run_ids)}: {len(frame)} hotspot(s)")
         columns = (["network_rank", "run_id"] if network else []) + list(TABLE_COLUMNS)
-        typer.echo(frame[columns].to_string(index=False))
+        shown = frame[columns].assign(trend=[t if isinstance(t, str) else "-" for t in frame["trend"]])
+        typer.echo(table_text(shown))  # trend "-": the track's first campaign
+
+
+def _with_trend(frame: Any, url: str) -> Any:
+    """``frame`` (rows of ``hotspot_ranking``) plus ``trend``: against the previous campaign of
+    each hotspot's track (``new``, ``worse``, ``better``, ``unchanged``; empty where the track
+    has no earlier run), :func:`trackdeg.store.campaigns.ranked_with_trend`."""
+    from trackdeg.io.settings import get_settings
+    from trackdeg.store.campaigns import hotspots_with_trend
+
+    trend: dict[int, Any] = {}
+    band = get_settings().unchanged_band
+    for run_id in sorted(set(frame["run_id"])) if len(frame) else []:
+        ranked = _store_call(hotspots_with_trend, url, run=int(run_id), band=band)
+        trend.update(zip(ranked["hotspot_id"].astype(int), ranked["trend"], strict=True))
+    return frame.assign(trend=[trend.get(int(i)) for i in frame["hotspot_id"]])
 
 
 @app.command("report")
@@ -146,18 +181,38 @@ def report_command(
         Path | None,
         typer.Option("--out", help="Output folder; default: TRACKDEG_OUT_DIR, else out."),
     ] = None,
+    html: Annotated[bool, typer.Option("--html", help="Also write report.html: one self-contained page "
+                                       "(work list, charts, map, changes since the previous campaign).")] = False,
+    geometry: Annotated[Path | None, typer.Option("--geometry", help="GeoJSON LineStrings per line and track "
+                                                  "(the HTML map where the profile had no coordinates).",
+                                                  show_default=False)] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the files written as JSON.")] = False,
 ) -> None:
-    """Per line and track: CSV summary and one PNG chart (stiffness and dissipation)."""
+    """Per line and track: CSV summary and one PNG chart (stiffness and dissipation); with
+    --html one self-contained report.html."""
+    from trackdeg.errors import InputError
     from trackdeg.io.settings import get_settings, resolve_db_url
     from trackdeg.store.report import write_report
 
-    out_dir = out if out is not None else get_settings().out_dir
+    settings = get_settings()
+    out_dir = out if out is not None else settings.out_dir
     try:
-        written = _store_call(write_report, resolve_db_url(db), run=run, out_dir=out_dir)
+        lines = None
+        if geometry is not None:
+            from trackdeg.io.geometry import read_geometry
+
+            lines = read_geometry(geometry)
+        written = _store_call(write_report, resolve_db_url(db), run=run, out_dir=out_dir, html=html,
+                              geometry=lines, band=settings.unchanged_band)
+    except InputError as err:
+        raise fail(str(err)) from None
     except OSError as err:
-        raise fail(f"cannot write the report into {out_dir}: {err.strerror or err}") from None
+        raise fail(f"cannot write the report into {printable(out_dir)}: {err.strerror or err}") from None
+    if as_json:
+        typer.echo(json.dumps({"files": [str(p) for p in written]}, indent=2))
+        return
     for path in written:
-        typer.echo(str(path))
+        typer.echo(printable(path))
 
 
 @app.command("runs")
@@ -171,7 +226,7 @@ def runs_command(
 
     frame = _store_call(runs, resolve_db_url(db))
     if as_json:
-        typer.echo(_records_json(frame))
+        typer.echo(records_json(frame))
         return
     if frame.empty:
         typer.echo("no runs in the store", err=True)
@@ -179,4 +234,4 @@ def runs_command(
     shown = frame.assign(run_key=frame["run_key"].str.slice(0, 12))
     columns = ["run_id", "run_key", "status", "label", "solver_version", "written_at"]
     columns += ["duration_s", "write_s", "n_tracks", "n_hotspots", "n_evaluations"]
-    typer.echo(shown[columns].to_string(index=False))
+    typer.echo(table_text(shown[columns]))

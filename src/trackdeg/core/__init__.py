@@ -12,7 +12,11 @@ Modules, bottom up:
 - :mod:`~trackdeg.core.kernels`, :mod:`~trackdeg.core.structured_kernel` Theta = CO^-1 (Eq. 29);
 - :mod:`~trackdeg.core.indicators` DD, MDD, RMS, RMS(DD) (Eqs. 43-46) and the §3.2 end criterion;
 - :mod:`~trackdeg.core.solution` :class:`SolverSettings` and :class:`Result`;
-- :mod:`~trackdeg.core.solver` :func:`solve` (Eqs. 8-42) and the uniform-track energy;
+- :mod:`~trackdeg.core.passes` one solution at fixed harmonics (Eqs. 8-42), the raw numbers;
+- :mod:`~trackdeg.core.budget` the cost of a pass, estimated before it runs, and its budget;
+- :mod:`~trackdeg.core.harmonics` the harmonic truncation estimate (pair and uniform proxy);
+- :mod:`~trackdeg.core.checks` the period check and the error parts' message;
+- :mod:`~trackdeg.core.solver` :func:`solve` (checked results) and the uniform-track energy;
 - :mod:`~trackdeg.core.calibration` N1/N3 of a hotspot period (§3.2), :func:`solve_hotspot`;
 - :mod:`~trackdeg.core.receptance` the stationary rail receptance;
 - :mod:`~trackdeg.core.timedomain` the independent time-domain check.
@@ -36,30 +40,27 @@ from trackdeg.core.calibration import (
     solve_with_clean_ends,
 )
 from trackdeg.core.dynamics import rail_dynamic_stiffness, sleeper_transfer, support_dynamic_stiffness
+from trackdeg.core.harmonics import PAIR_SAFETY, PROXY_SAFETY, TRUNCATION_SAFETY, truncation_error
 from trackdeg.core.indicators import degradation_differences, end_deviation, indicators
 from trackdeg.core.kernels import Method, harmonic_count
 from trackdeg.core.params import DampingModel, Rail, Support, Track, Wheel, hotspot_track
+from trackdeg.core.passes import PANEL_RATIO, PANEL_STEP, Pass, solve_pass
 from trackdeg.core.receptance import Receptance, receptance
 from trackdeg.core.solution import SOLVER_VERSION, Result, SolverSettings
-from trackdeg.core.solver import (
-    PANEL_RATIO,
-    PANEL_STEP,
-    TRUNCATION_SAFETY,
-    clear_caches,
-    solve,
-    truncation_error,
-    uniform_energy,
-)
+from trackdeg.core.solver import choose_harmonics, clear_caches, solve, uniform_energy
 
 __all__ = [
     "MAX_CALIBRATED_SUPPORTS",
+    "PAIR_SAFETY",
     "PANEL_RATIO",
     "PANEL_STEP",
     "PERIOD_GROWTH",
+    "PROXY_SAFETY",
     "SOLVER_VERSION",
     "TRUNCATION_SAFETY",
     "DampingModel",
     "Method",
+    "Pass",
     "Rail",
     "Receptance",
     "Result",
@@ -68,6 +69,7 @@ __all__ = [
     "Track",
     "Wheel",
     "calibrate_section_lengths",
+    "choose_harmonics",
     "clear_caches",
     "degradation_differences",
     "end_deviation",
@@ -80,6 +82,7 @@ __all__ = [
     "sleeper_transfer",
     "solve",
     "solve_hotspot",
+    "solve_pass",
     "solve_with_clean_ends",
     "support_dynamic_stiffness",
     "truncation_error",

@@ -25,16 +25,22 @@ import numpy as np
 
 from trackdeg.core.indicators import end_deviation
 from trackdeg.core.params import DampingModel, Rail, Support, Track, Wheel, hotspot_track
+from trackdeg.core.passes import solve_pass
 from trackdeg.core.solution import Result, SolverSettings
 from trackdeg.core.solver import solve, uniform_energy, uniform_settings
 from trackdeg.errors import ConvergenceWarning
 from trackdeg.units import KMH_PER_M_PER_S
 
-__all__ = ["MAX_CALIBRATED_SUPPORTS", "PERIOD_GROWTH", "calibrate_section_lengths", "end_deviation",
+__all__ = ["MAX_CALIBRATED_SUPPORTS", "PERIOD_GROWTH", "PERIOD_SHARE", "calibrate_section_lengths", "end_deviation",
            "lengthened", "solve_hotspot", "solve_with_clean_ends"]
 
 #: Growth factor of N1/N3 per lengthening step of a period that is too short (§3.2) [-].
 PERIOD_GROWTH = 1.5
+
+#: The share of the tolerance that calibrated lengths leave to the period part of a result's
+#: error (its end deviation); the rest is for truncation and quadrature, which cost far more
+#: to lower (a pass costs ~N^2 in the period length but ~nh^3 in the harmonics) [-].
+PERIOD_SHARE = 0.25
 
 
 def lengthened(n1: int, n3: int, *, upstream: bool = True, downstream: bool = True,
@@ -149,8 +155,9 @@ def calibrate_section_lengths(
 
     The convergence criterion of §3.2 in [1]: the influence of the non-uniformity has
     vanished at both extremities of the period, i.e. E at the first and the last support is
-    within ``tolerance`` of the uniform-track value (:func:`end_deviation`). Here half of it (a
-    margin for a final solve at more harmonics), and read off one long trial period: the
+    within ``tolerance`` of the uniform-track value (:func:`end_deviation`). Here
+    :data:`PERIOD_SHARE` of it (the period part of a result's error budget, the rest left to
+    truncation and quadrature), and read off one long trial period: the
     influence extends upstream to the farthest support before the defect, and downstream to
     the farthest one after it, that is off the uniform value by more than that; N1 and N3 reach
     one support beyond (the wake oscillates, so it is its farthest excursion that counts, not
@@ -178,7 +185,9 @@ def calibrate_section_lengths(
     tolerance : float
         The §3.2 end tolerance [-].
     settings : SolverSettings, optional
-        Settings of the trial solves (default nh = 1 at ``tolerance``, no histories).
+        Settings of the trial solves (default nh = 1 at ``tolerance``, no histories): raw
+        passes (:func:`~trackdeg.core.passes.solve_pass`), whose ends are compared with E_u at
+        the same harmonics, so their common truncation cancels.
     max_iterations : int
         Largest number of trial periods [-].
 
@@ -190,15 +199,15 @@ def calibrate_section_lengths(
     settings = settings or SolverSettings(harmonics=1, tolerance=tolerance, histories=False)
     ratios = [float(r) for r in ratios]
     n2 = len(ratios)
-    target = 0.5 * tolerance
+    target = PERIOD_SHARE * tolerance
+    nh = settings.harmonics or 1
     base = Track(rail, sleeper_spacing, (nominal,), nominal)
-    e_uni = uniform_energy(base, wheel, speed, uniform_settings(settings, settings.harmonics or 1))
+    e_uni = uniform_energy(base, wheel, speed, uniform_settings(settings, nh))
 
     def energies(n1: int, n3: int) -> np.ndarray:
+        # raw passes: only the ends' energies are read, against E_u at the same harmonics
         track = hotspot_track(rail, nominal, ratios, n1, n3, sleeper_spacing, damping_model)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ConvergenceWarning)
-            return solve(track, wheel, speed, settings, with_uniform=False).energy
+        return solve_pass(track, wheel, speed, nh, settings).energy
 
     # 1. a trial period long enough that its own ends are clean
     t1, t3 = _initial_lengths(speed)

@@ -2,7 +2,9 @@
 
 This module holds the one definition of the differential dissipation DD_i (Eq. (45) in [1]) that
 every part of trackdeg uses, the indicators built on it (MDD, Eq. (44); RMS, Eq. (43); RMS(DD),
-Eq. (46)) and the §3.2 end criterion of a period (:func:`end_deviation`).
+Eq. (46)) and the §3.2 end criterion of a period (:func:`end_deviation`), with its forms for
+periods whose ends are not nominal supports (:func:`ring_deviation`, :func:`seam_deviation`;
+docs/MODEL.md, "The period check").
 
 Conventions: E_i [J] is the energy dissipated in the ballast damper of support i = 0 .. N-1 of
 one period per wheel passage; the wheel runs towards increasing i. DD_i = E_{i+1} - E_i for
@@ -20,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["degradation_differences", "end_deviation", "indicators"]
+__all__ = ["degradation_differences", "end_deviation", "indicators", "ring_deviation", "seam_deviation"]
 
 
 def degradation_differences(energy: np.ndarray) -> np.ndarray:
@@ -85,7 +87,8 @@ def end_deviation(energy: np.ndarray, uniform_energy: float) -> float:
     energy : ndarray
         (N,) E_i [J], N >= 1.
     uniform_energy : float
-        E_u, energy per support of the uniform track of the nominal support [J], > 0.
+        E_u, energy per support of the uniform track of the nominal support [J]; E_u <= 0
+        (no ballast damping, nothing dissipated) gives 0.
 
     Returns
     -------
@@ -93,4 +96,76 @@ def end_deviation(energy: np.ndarray, uniform_energy: float) -> float:
         The larger relative deviation of the two end supports from E_u [-].
     """
     e = np.asarray(energy, dtype=float)
-    return float(max(abs(e[0] / uniform_energy - 1.0), abs(e[-1] / uniform_energy - 1.0)))
+    return float(np.max(_relative(np.array([e[0], e[-1]]), uniform_energy)))
+
+
+def _relative(energy: np.ndarray, reference: np.ndarray | float) -> np.ndarray:
+    """|E / E_ref - 1| with E_ref <= 0 (no ballast damping: nothing dissipated) counted as 0."""
+    e = np.asarray(energy, dtype=float)
+    ref = np.broadcast_to(np.asarray(reference, dtype=float), e.shape)
+    out = np.zeros(e.shape)
+    ok = ref > 0.0
+    out[ok] = np.abs(e[ok] / ref[ok] - 1.0)
+    return out
+
+
+def ring_deviation(energy: np.ndarray, uniform_energy: float, reference: np.ndarray) -> float:
+    """The §3.2 criterion for a period whose first or last support is not a nominal one
+    (N1 = 0 or N3 = 0): the smallest, over every pair of neighbouring nominal supports (a,
+    a + 1) around the ring of the periodic track, of max(|E_a/E_u - 1|, |E_{a+1}/E_u - 1|) [-].
+
+    The solution does not depend on where the period is cut: N1 = 0, N3 = L is the same
+    infinite track as N1 = a, N3 = L - a. So the §3.2 pair is looked for wherever the cut
+    could lie, i.e. between any two neighbouring nominal supports; the period is long enough
+    if at some such place the influence of the non-uniformity has vanished. Like the §3.2
+    pair itself, two neighbours at a zero crossing of an oscillating wake can pass.
+
+    Parameters
+    ----------
+    energy : ndarray
+        (N,) E_i [J].
+    uniform_energy : float
+        E_u of the nominal support's uniform track [J].
+    reference : ndarray
+        (N,) bool, True where support i is the nominal (reference) support.
+
+    Returns
+    -------
+    float
+        The deviation [-]; ``inf`` if no two neighbouring supports are nominal.
+    """
+    ref = np.asarray(reference, dtype=bool)
+    dev = _relative(energy, uniform_energy)
+    pair = ref & np.roll(ref, -1)  # a and a + 1 (cyclically) both nominal
+    if ref.size < 2 or not pair.any():
+        return float("inf")
+    return float(np.min(np.maximum(dev, np.roll(dev, -1))[pair]))
+
+
+def seam_deviation(energy: np.ndarray, end_uniform_energies: tuple[float, float]) -> float:
+    """The period check of a measured period (every support its own): at the seam of the
+    periodic track, where the last support of one period meets the first of the next, the
+    energies must be those of the end supports on a uniform track of their own,
+    max(|E_0/E_u(s_0) - 1|, |E_{N-1}/E_u(s_{N-1}) - 1|) [-].
+
+    A measured stretch repeated periodically couples its two ends; where both ends lie in
+    locally uniform track at the same level, the coupling is harmless and both end energies
+    equal their own uniform values. A step across the seam, or a variation that reaches the
+    ends, shows up as a deviation. For a §3.2 hotspot both end supports are the nominal one,
+    and this is :func:`end_deviation`.
+
+    Parameters
+    ----------
+    energy : ndarray
+        (N,) E_i [J].
+    end_uniform_energies : tuple of float
+        E_u of the uniform track of support 0 and of support N - 1 [J].
+
+    Returns
+    -------
+    float
+        The deviation [-].
+    """
+    e = np.asarray(energy, dtype=float)
+    ends = _relative(np.array([e[0], e[-1]]), np.array(end_uniform_energies, dtype=float))
+    return float(np.max(ends))

@@ -25,10 +25,16 @@ import numpy as np
 from trackdeg.core.kernels import Method
 from trackdeg.errors import ParameterError
 
-__all__ = ["SOLVER_VERSION", "Result", "SolverSettings"]
+__all__ = ["MIN_QUADRATURE_TOLERANCE", "MIN_TOLERANCE", "SOLVER_VERSION", "Result", "SolverSettings"]
 
 #: Version of the solver's numbers; changes whenever a solve's output for the same input does.
-SOLVER_VERSION = "1.0"
+#: 1.1: every result's error covers harmonic truncation and period length (issue 14).
+SOLVER_VERSION = "1.1"
+#: Smallest accepted ``tolerance`` [-]: below it the quadrature (at tolerance / 50) would ask
+#: for less than ~1e-8 relative of double-precision sums over thousands of nodes.
+MIN_TOLERANCE = 1e-6
+#: Smallest accepted ``quadrature_tolerance`` [-].
+MIN_QUADRATURE_TOLERANCE = 1e-10
 
 
 @dataclass(frozen=True)
@@ -38,17 +44,20 @@ class SolverSettings:
     Attributes
     ----------
     tolerance : float
-        Target relative error on every E_i [-] (default 0.5 %).
+        Target relative error on every E_i [-] (default 0.5 %): quadrature + truncation +
+        period; in [:data:`MIN_TOLERANCE`, 0.5).
     harmonics : int or None
-        Sleeper-spacing harmonics nh >= 1 kept (Nt = nh N + (N-1)//2). ``None`` chooses nh
-        automatically: nh = 1, 2, ... until the estimated truncation error plus the
-        quadrature error is within the tolerance. A pinned nh is not checked for truncation
-        (``settings["truncation_error"]`` is None): nh = 1 is validated within 0.4 % of nh = 8
-        on the Table 1 track (tests/test_model.py, tests/test_validation.py).
+        Sleeper-spacing harmonics nh >= 1 kept (Nt = nh N + (N-1)//2). ``None`` (default)
+        chooses nh automatically: the smallest nh (from ``max_harmonics``' range and the
+        cost budget) whose full error estimate is within the tolerance. A pinned nh is
+        checked just the same: its truncation estimate compares it with nh + 1 and the
+        uniform-track proxy (docs/MODEL.md, "The error of a result").
     max_harmonics : int
-        Upper bound of the automatic choice.
+        Upper bound of the automatic choice (the cost budget of :mod:`trackdeg.core.budget`
+        may stop it lower).
     quadrature_tolerance : float or None
-        Relative tolerance of the frequency integrals; default tolerance / 50.
+        Relative tolerance of the frequency integrals; default tolerance / 50. At least
+        :data:`MIN_QUADRATURE_TOLERANCE`.
     method : {"structured", "dense"}
         How Theta(omega) is computed (same numbers; dense is for cross-checks).
     history_points : int
@@ -59,17 +68,23 @@ class SolverSettings:
 
     tolerance: float = 0.005
     harmonics: int | None = None
-    max_harmonics: int = 6
+    max_harmonics: int = 24
     quadrature_tolerance: float | None = None
     method: Method = "structured"
     history_points: int = 128
     histories: bool = True
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.tolerance) and 0.0 < self.tolerance < 0.5):
-            raise ParameterError("tolerance", f"must be in (0, 0.5), got {self.tolerance}")
+        if not (math.isfinite(self.tolerance) and MIN_TOLERANCE <= self.tolerance < 0.5):
+            raise ParameterError("tolerance", f"must be in [{MIN_TOLERANCE:g}, 0.5), got {self.tolerance:g} (the "
+                                 "frequency integrals run in double precision to tolerance / 50)")
         if self.harmonics is not None and self.harmonics < 1:
             raise ParameterError("harmonics", f"must be >= 1 (nh = 0 keeps no sleeper harmonic), got {self.harmonics}")
+        if self.max_harmonics < 1:
+            raise ParameterError("max_harmonics", f"must be >= 1, got {self.max_harmonics}")
+        q = self.quadrature_tolerance
+        if q is not None and not (math.isfinite(q) and MIN_QUADRATURE_TOLERANCE <= q < 0.5):
+            raise ParameterError("quadrature_tolerance", f"must be in [{MIN_QUADRATURE_TOLERANCE:g}, 0.5), got {q:g}")
         if self.method not in ("structured", "dense"):
             raise ParameterError("method", f"unknown method {self.method!r}; valid: structured, dense")
 
@@ -123,14 +138,17 @@ class Result:
     sleeper_displacement : ndarray
         (N, T) sleeper displacement at each support [m], positive downward.
     converged : bool
-        Whether the error estimate met the tolerance and, for a hotspot period, the end
-        supports are within the tolerance of the uniform track (§3.2; else the period is too
-        short for the defect's influence to vanish).
+        Whether ``error_estimate`` (quadrature + truncation + period) is within the tolerance,
+        the quadrature rules met theirs and the track has damping.
     error_estimate : float
-        Estimated relative error on the E_i: quadrature plus, where estimated (automatic
-        harmonics), harmonic truncation [-].
+        Estimated relative error on every E_i [-]: quadrature + harmonic truncation + period
+        length (``settings["error_parts"]``), whatever the settings. The absolute error of DD_i,
+        MDD and RMS(DD) is then at most 2 ``error_estimate`` max E_i [J].
     settings : dict
-        The numerical settings used (method, nh, Nt, nodes, tolerances, errors).
+        The numerical settings used (method, nh, Nt, nodes, tolerances) and the error parts:
+        ``quadrature_error``, ``truncation_error`` (with ``truncation_check``,
+        ``truncation_pair``, ``truncation_proxy``), ``period_error`` (with ``period_check`` and,
+        for hotspot periods, ``end_deviation``), and ``status``, the one-line message.
     """
 
     energy: np.ndarray

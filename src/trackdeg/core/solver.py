@@ -12,8 +12,11 @@ relates rail harmonics to force harmonics (Eqs. (29)-(30); :mod:`trackdeg.core.k
 theta(0) = (1/2pi) int Theta (Eqs. (33)-(40)); the energy dissipated in ballast damper i per
 wheel passage follows by Parseval from the sleeper velocity spectrum (Eqs. (41)-(42)).
 
-This module holds :func:`solve`, the uniform-track reference energy (:func:`uniform_energy`,
-cached), the harmonic truncation estimate (:func:`truncation_error`) and :func:`clear_caches`.
+This module holds :func:`solve`: passes at fixed harmonics (:mod:`trackdeg.core.passes`)
+checked for all three parts of their error (quadrature, harmonic truncation
+(:mod:`trackdeg.core.harmonics`), period length (:mod:`trackdeg.core.checks`)) within a cost
+budget (:mod:`trackdeg.core.budget`); :func:`choose_harmonics`, the uniform-track reference
+energy (:func:`uniform_energy`, cached) and :func:`clear_caches`.
 
 Conventions
 -----------
@@ -32,218 +35,46 @@ References
 
 from __future__ import annotations
 
-import functools
 import math
 import warnings
-from dataclasses import dataclass
+from dataclasses import replace
 
 import numpy as np
 
-from trackdeg.core import quadrature as quad
+from trackdeg.core import budget
+from trackdeg.core.checks import ErrorParts, PeriodCheck, describe, period_check
 from trackdeg.core.dynamics import sleeper_transfer, support_arrays
-from trackdeg.core.indicators import end_deviation, indicators
-from trackdeg.core.kernels import DenseKernel, Kernel, Method, harmonic_count, select_prepared
-from trackdeg.core.params import Rail, Support, Track, Wheel
+from trackdeg.core.harmonics import (
+    TRUNCATION_SAFETY,
+    clear_harmonic_caches,
+    pair_error,
+    proxy_error,
+    proxy_reference_harmonics,
+    truncation_error,
+    uniform_limit,
+    uniform_pass_energy,
+)
+from trackdeg.core.indicators import indicators
+from trackdeg.core.params import Track, Wheel
+from trackdeg.core.passes import PANEL_RATIO, PANEL_STEP, Pass, make_kernel, solve_pass
 from trackdeg.core.solution import SOLVER_VERSION, Result, SolverSettings
-from trackdeg.core.structured_kernel import StructuredKernel, apply_reference_class, reference_class
 from trackdeg.errors import ConvergenceWarning, ParameterError
 from trackdeg.units import KMH_PER_M_PER_S
 
-__all__ = ["PANEL_RATIO", "PANEL_STEP", "TRUNCATION_SAFETY", "clear_caches", "make_kernel", "solve",
-           "truncation_error", "uniform_energy", "uniform_settings"]
-
-
-def make_kernel(track: Track, nt: int, speed: float | None, method: Method) -> Kernel:
-    """The kernel of ``method`` for ``track`` with the harmonics -``nt``..``nt`` at speed
-    ``speed`` [m/s] (None for the stationary receptance).
-
-    Raises
-    ------
-    ParameterError
-        ``method`` is neither ``"structured"`` nor ``"dense"``.
-    """
-    if method == "dense":
-        return DenseKernel(track, nt, speed)
-    if method == "structured":
-        return StructuredKernel(track, nt, speed)
-    raise ParameterError("method", f"unknown method {method!r}; valid: structured, dense")
+__all__ = ["PANEL_RATIO", "PANEL_STEP", "TRUNCATION_SAFETY", "choose_harmonics",
+           "clear_caches", "make_kernel", "solve", "truncation_error", "uniform_energy", "uniform_settings"]
 
 
 def _check_speed(track: Track, speed: float) -> None:
     if not math.isfinite(speed) or speed <= 0.0:
-        raise ParameterError("speed", f"must be > 0, got {speed!r} m/s")
+        raise ParameterError("speed", f"must be > 0, got {speed:.6g} m/s")
     vcr = track.critical_speed()
     if speed >= vcr:
         raise ParameterError(
             "speed",
-            f"{speed * KMH_PER_M_PER_S:.1f} km/h is at or above the track's critical speed "
+            f"{speed * KMH_PER_M_PER_S:.6g} km/h is at or above the track's critical speed "
             f"(estimate {vcr * KMH_PER_M_PER_S:.0f} km/h); the model is not valid there",
         )
-
-
-#: Initial panels of the frequency quadrature: the linear part's step in units of
-#: max(Omega, v beta / 2) and the geometric ratio above it. Measured on the nominal hotspot
-#: (10/100/300 km/h): the adaptive rule then meets its tolerance with ~350 nodes, and the
-#: energies agree with a 1e-9 run to ~2e-9 (the GK error estimate is far more pessimistic).
-PANEL_STEP = 6.0
-PANEL_RATIO = 1.5
-
-
-def _initial_panels(fmap: quad.FrequencyMap, speed: float, track: Track, nt: int) -> np.ndarray:
-    """Initial panels in tau: fine where the moving-load harmonics live (omega <~ (Nt+1) Omega
-    plus the quasi-static width), geometric above up to the cut-off, a few tail panels."""
-    omega_c = fmap.omega_c
-    Omega = 2.0 * np.pi * speed / track.period_length
-    k_s = track.reference.static_stiffness / track.sleeper_spacing
-    beta = (k_s / (4.0 * track.rail.bending_stiffness)) ** 0.25
-    width = speed * beta  # quasi-static peak width [rad/s]
-    om_h = min((nt + 1) * Omega + 4.0 * width, omega_c)
-    step = PANEL_STEP * max(Omega, 0.5 * width)
-    lin = np.arange(0.0, om_h, step)
-    geo = om_h * PANEL_RATIO ** np.arange(1, 400)
-    geo = geo[geo < omega_c]
-    pts = np.unique(np.concatenate([lin, [om_h], geo, [omega_c]]))
-    tau = pts / omega_c
-    tail = 1.0 + np.array([0.0, 0.5, 0.75, 0.875, 0.9375, 1.0])
-    tau = np.concatenate([tau[tau < 1.0], tail])
-    return np.stack([tau[:-1], tau[1:]], axis=1)
-
-
-@dataclass(frozen=True)
-class _Pass:
-    energy: np.ndarray
-    F: np.ndarray
-    theta0: np.ndarray
-    quad_theta: quad.Quadrature
-    quad_energy: quad.Quadrature
-    quad_error: float
-    quad_converged: bool
-    nt: int
-    rail_spectrum: np.ndarray  # (K, N) w_b(x_i, omega) at the energy rule's nodes [m s]
-    uniform_energy: float | None  # E of the reference support's uniform track [J], if computed
-
-
-def _contact_force(theta0: np.ndarray, n: np.ndarray, wheel: Wheel, speed: float, Omega: float) -> np.ndarray:
-    """Contact-force harmonics F_m [N] from theta(0) over the harmonics ``n`` (Eqs. 36-40):
-    H f = (Q/v) theta*, h_mn = theta_mn(0)/v + delta_mn (1/k_H - 1/(m_w (m Omega)^2)), F_0 = -Q."""
-    Q = wheel.static_load
-    nz = n != 0
-    m_nz = n[nz].astype(float)
-    H = theta0[np.ix_(nz, nz)] / speed
-    H[np.diag_indices_from(H)] += 1.0 / wheel.contact_stiffness - 1.0 / (wheel.unsprung_mass * (m_nz * Omega) ** 2)
-    F = np.empty(n.size, dtype=complex)
-    zero = int(np.flatnonzero(~nz)[0])
-    F[nz] = np.linalg.solve(H, (Q / speed) * theta0[nz, zero])
-    F[~nz] = -Q
-    return F
-
-
-def _solve_fixed(
-    track: Track, wheel: Wheel, speed: float, nh: int, settings: SolverSettings, with_uniform: bool = False
-) -> _Pass:
-    """One solution at a fixed harmonic count nh.
-
-    With ``with_uniform`` (structured method, N > 1) the uniform track of the reference
-    support is solved on the same nodes at almost no cost: only residue class 0 of the
-    reference part is excited by it, and that class is the one-support model."""
-    N = track.n_supports
-    nt = harmonic_count(N, nh)
-    kern = make_kernel(track, nt, speed, settings.method)
-    M = kern.M
-    lstar = track.period_length
-    Omega = 2.0 * np.pi * speed / lstar
-    rtol = settings.quad_rtol
-    omega_c = max(3.0 * (nt + 1) * Omega, 2.0 * np.pi * 2500.0)
-    fmap = quad.FrequencyMap(omega_c)
-    panels = _initial_panels(fmap, speed, track, nt)
-
-    # --- pass 1: theta(0), driven by the static column of Theta and the per-harmonic diagonal
-    n = kern.lay.n
-    probe = np.zeros(M, dtype=complex)
-    probe[nt] = 1.0
-    cache: list[dict[str, np.ndarray]] = []
-
-    def f_probe(om: np.ndarray) -> np.ndarray:
-        prep = kern.prepare(om, om / speed)
-        cache.append(prep)
-        return kern.monitor(prep, probe)
-
-    _, q1, ok1 = quad.adaptive(f_probe, panels, fmap, rtol, per_component=False)
-    prep1 = select_prepared(cache, q1.omega)
-    A = kern.integral(prep1, q1.weight)
-    # Theta(-omega) = P conj(Theta(omega)) P, P flips m -> -m  (real-signal symmetry)
-    theta0 = (A + np.conj(A[::-1, ::-1])) / (2.0 * np.pi)
-
-    # --- contact force harmonics, Eqs. 36-40
-    F = _contact_force(theta0, n, wheel, speed, Omega)
-    uni = with_uniform and isinstance(kern, StructuredKernel) and N > 1
-    if uni:
-        lay = kern.lay
-        b0 = int(lay.mask[0].sum())
-        pos0 = lay.members[0][:b0]  # harmonics n = 0 mod N, ascending
-        y0, d0, gD0 = reference_class(prep1, b0)
-        A0 = -np.einsum("k,ka,kb->ab", q1.weight * gD0, y0, y0)
-        A0[np.diag_indices(b0)] = q1.weight @ d0
-        theta_u = (A0 + np.conj(A0[::-1, ::-1])) / (2.0 * np.pi)
-        F_u = _contact_force(theta_u, n[pos0], wheel, speed, Omega)
-        ref = kern.ref_arrays
-
-    # --- pass 2: E_i = (c_b,i / pi) int_0^inf |v_s,i|^2 d omega  (Eq. 41-42, Parseval)
-    pk, pc, ms, bk, bc = kern.arrays
-    expo = np.exp(2j * np.pi * np.outer(n, np.arange(N)) / N)  # (M, N): sum_m exp(j 2 pi m i / N)
-    spectra: list[dict[str, np.ndarray]] = []
-
-    def f_energy(om: np.ndarray) -> np.ndarray:
-        prep = prep1 if np.array_equal(om, q1.omega) else kern.prepare(om, om / speed, for_integral=False)
-        # w_b(x_i, omega) = -(1/v) sum_m exp(j 2 pi m i/N) (Theta F)_m, without exp(-j omega x_i/v)
-        wb = -(kern.apply(prep, F) @ expo) / speed
-        spectra.append({"omega": om, "wb": wb})
-        T = sleeper_transfer(pk, pc, ms, bk, bc, om[:, None])
-        vs = 1j * om[:, None] * T * wb
-        out = (np.abs(vs) ** 2) * (bc / np.pi)[None, :]
-        if uni:
-            # the uniform track: every support sees -(1/v) sum_{m in class 0} (Theta_u F_u)_m
-            wb_u = -apply_reference_class(*reference_class(prep, b0), F_u).sum(axis=1) / speed
-            vs_u = 1j * om * sleeper_transfer(*ref, om) * wb_u
-            out = np.concatenate([out, ((np.abs(vs_u) ** 2) * (ref[4] / np.pi))[:, None]], axis=1)
-        energy_density: np.ndarray = out
-        return energy_density
-
-    energy, q2, ok2 = quad.adaptive(f_energy, q1.panels, fmap, rtol, per_component=True)
-    energy = np.real(energy)
-    e_uni = float(energy[N]) if uni else None
-    wb_final = select_prepared(spectra, q2.omega)["wb"]
-    return _Pass(energy[:N], F, theta0, q1, q2, max(q1.error, q2.error), ok1 and ok2, nt, wb_final, e_uni)
-
-
-#: Safety factor on the 1/Nt extrapolation of the harmonic truncation error. Measured on
-#: the nominal track with r = 0.25 against nh = 8: the plain 1/Nt estimate of the nh = 2
-#: error was 0.74x (100 km/h) to 1.6x (300 km/h) the true error; 2 keeps it conservative.
-TRUNCATION_SAFETY = 2.0
-
-
-def truncation_error(e_prev: np.ndarray, nt_prev: int, e: np.ndarray, nt: int) -> float:
-    """Estimated relative harmonic-truncation error of ``e`` (computed with Nt = ``nt``) from
-    the previous harmonic count.
-
-    The rail's Fourier coefficients decay algebraically (the shear force jumps at each
-    support), so the error falls like ~1/Nt (docs/MODEL.md) and
-    err(Nt) ~ |E(Nt) - E(Nt_prev)| Nt_prev / (Nt - Nt_prev), times :data:`TRUNCATION_SAFETY`.
-
-    Parameters
-    ----------
-    e_prev, e : ndarray
-        (N,) E_i at the previous and the current harmonic count [J].
-    nt_prev, nt : int
-        The two Nt, ``nt_prev < nt`` [-].
-
-    Returns
-    -------
-    float
-        The max over supports of the estimated error relative to each support's energy [-].
-    """
-    rel = np.max(np.abs(e - e_prev) / np.maximum(np.abs(e), 1e-12 * np.max(np.abs(e))))
-    return float(TRUNCATION_SAFETY * rel * nt_prev / (nt - nt_prev))
 
 
 def _phasors(omega: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -261,7 +92,7 @@ def _phasors(omega: np.ndarray, t: np.ndarray) -> np.ndarray:
     return (coarse[:, :, None] * fine[:, None, :]).reshape(omega.size, -1)[:, :n]
 
 
-def _histories(track: Track, speed: float, p: _Pass, n_points: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _histories(track: Track, speed: float, p: Pass, n_points: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rail and sleeper displacement at every support vs time relative to the wheel passing
     it, w(t) = (1/pi) Re int_0^inf w(omega) exp(j omega t) d omega, on the energy rule
     (nodes above the response band are dropped: their oscillating phase would only alias)."""
@@ -278,9 +109,25 @@ def _histories(track: Track, speed: float, p: _Pass, n_points: int) -> tuple[np.
     return t, rail, sleeper
 
 
+
+def uniform_settings(settings: SolverSettings, nh: int) -> SolverSettings:
+    """The settings of the uniform-track reference solve that goes with ``settings`` at ``nh``
+    sleeper harmonics: the same tolerances and method, nh pinned, no histories."""
+    return SolverSettings(
+        tolerance=settings.tolerance,
+        harmonics=nh,
+        quadrature_tolerance=settings.quadrature_tolerance,
+        method=settings.method,
+        histories=False,
+    )
+
+
 def uniform_energy(track: Track, wheel: Wheel, speed: float, settings: SolverSettings | None = None) -> float:
     """E per support of the uniform track of ``track.reference`` [J] (Eq. (42) in [1] on the
-    one-support period, which a uniform N-support period equals exactly).
+    one-support period, which a uniform N-support period equals exactly), at the settings'
+    harmonics: ``settings.harmonics`` if pinned, else the smallest nh whose truncation error
+    (against the converged one-support series, :func:`trackdeg.core.harmonics.uniform_limit`)
+    plus the quadrature error is within the tolerance.
 
     Cached on its (frozen) inputs: sweeps, calibrations and hotspots on the same nominal track
     share it; :func:`clear_caches` forgets it.
@@ -302,34 +149,95 @@ def uniform_energy(track: Track, wheel: Wheel, speed: float, settings: SolverSet
         E_u [J].
     """
     settings = settings or SolverSettings()
-    return _uniform_energy_cached(track.rail, track.sleeper_spacing, track.reference, wheel, speed, settings)
-
-
-@functools.lru_cache(maxsize=4096)
-def _uniform_energy_cached(
-    rail: Rail, spacing: float, support: Support, wheel: Wheel, speed: float, settings: SolverSettings
-) -> float:
-    base = Track(rail, spacing, (support,), support)
-    return float(solve(base, wheel, speed, settings, with_uniform=False).energy[0])
-
-
-def uniform_settings(settings: SolverSettings, nh: int) -> SolverSettings:
-    """The settings of the uniform-track reference solve that goes with ``settings`` at ``nh``
-    sleeper harmonics: the same tolerances and method, nh pinned, no histories."""
-    return SolverSettings(
-        tolerance=settings.tolerance,
-        harmonics=nh,
-        quadrature_tolerance=settings.quadrature_tolerance,
-        method=settings.method,
-        histories=False,
-    )
+    args = (track.rail, track.sleeper_spacing, track.reference, wheel, speed)
+    if settings.harmonics is not None:
+        return uniform_pass_energy(*args, settings.harmonics, settings.quad_rtol, settings.method)[0]
+    return uniform_pass_energy(*args, _uniform_choice(track.uniform(1), wheel, speed, settings)[0],
+                               settings.quad_rtol, settings.method)[0]
 
 
 def clear_caches() -> None:
-    """Forget the cached uniform-track energies of :func:`uniform_energy` (benchmarks measure
-    cold solves). The network's section-length cache is cleared by
+    """Forget the cached uniform-track passes (:func:`uniform_energy`, the truncation proxy);
+    benchmarks measure cold solves. The network's section-length cache is cleared by
     ``trackdeg.network.lengths.clear_network_lengths``."""
-    _uniform_energy_cached.cache_clear()
+    clear_harmonic_caches()
+
+
+# --------------------------------------------------------------------------------------
+# The checked solve
+# --------------------------------------------------------------------------------------
+
+
+def _uniform_choice(one: Track, wheel: Wheel, speed: float, settings: SolverSettings,
+                    cap: int | None = None) -> tuple[int, float, int]:
+    """(nh, truncation error, nh of the reference) of a uniform track's automatic choice: the
+    smallest nh whose error against the converged one-support series, plus the quadrature
+    error, is within the tolerance (at most ``cap``, default ``settings.max_harmonics``)."""
+    args = (one.rail, one.sleeper_spacing, one.reference, wheel, speed)
+    cap = settings.max_harmonics if cap is None else cap
+    nh, err, top = 1, math.inf, 1
+    for nh in range(1, max(cap, 1) + 1):
+        e_inf, top = uniform_limit(*args, settings, nh)
+        e, q = uniform_pass_energy(*args, nh, settings.quad_rtol, settings.method)
+        err = abs(e / e_inf - 1.0) if e_inf > 0 else 0.0
+        if err + q <= settings.tolerance:
+            break
+    return nh, err, top
+
+
+def _period(track: Track, wheel: Wheel, speed: float, settings: SolverSettings, p: Pass) -> tuple[PeriodCheck, float]:
+    """The period check of pass ``p`` and E_u [J] at its harmonics."""
+    nh = p.sleeper_harmonics
+    if p.uniform_energy is not None:
+        e_uni = p.uniform_energy
+    else:
+        e_uni = uniform_pass_energy(track.rail, track.sleeper_spacing, track.reference, wheel, speed, nh,
+                                    settings.quad_rtol, settings.method)[0]
+    if track.is_uniform:
+        return period_check(track, p.energy, e_uni), float(np.mean(p.energy))
+    ends = None
+    first, last = track.supports[0], track.supports[-1]
+    if first != track.reference or last != track.reference:
+        ends = tuple(uniform_pass_energy(track.rail, track.sleeper_spacing, s, wheel, speed, nh,
+                                         settings.quad_rtol, settings.method)[0] for s in (first, last))
+    return period_check(track, p.energy, e_uni, ends), e_uni  # type: ignore[arg-type]
+
+
+def _proxy_start(track: Track, wheel: Wheel, speed: float, settings: SolverSettings, nh: int, target: float,
+                 cap: int) -> int:
+    """The smallest nh' >= ``nh`` whose uniform-track proxy is within ``target`` (and whose pair
+    nh', nh' + 1 fits ``cap`` and the budget)."""
+    while (nh + 1 < cap and proxy_error(track, wheel, speed, settings, nh) > target
+           and _fits(track, speed, settings, nh + 2)):
+        nh += 1
+    return nh
+
+
+def _fits(track: Track, speed: float, settings: SolverSettings, nh: int) -> bool:
+    return budget.pass_cost(track, nh, speed, settings.method).fits()
+
+
+def _affordable(track: Track, speed: float, settings: SolverSettings, cap: int) -> int:
+    """The largest nh <= ``cap`` whose pass fits the budget (at least 1)."""
+    nh = 1
+    while nh < cap and _fits(track, speed, settings, nh + 1):
+        nh += 1
+    return nh
+
+
+def _undamped(track: Track) -> bool:
+    return all(s.pad_damping == 0.0 and s.ballast_damping == 0.0 for s in track.supports)
+
+
+def _check_budget(track: Track, speed: float, settings: SolverSettings, nh: int, checked: int) -> None:
+    """Refuse the passes at ``nh`` (the result) and ``checked`` (its truncation check) above the
+    budget, naming the setting that drives the cost."""
+    method = settings.method
+    driver = "harmonics" if settings.harmonics is not None and nh > 1 else "period"
+    budget.check_pass(track, nh, speed, method, driver, f"a pass at nh = {nh}")
+    if checked != nh:
+        budget.check_pass(track, checked, speed, method, driver if nh > 1 else "period",
+                          f"the truncation check of nh = {nh} (a pass at nh = {checked})")
 
 
 def solve(
@@ -339,8 +247,22 @@ def solve(
     settings: SolverSettings | None = None,
     *,
     with_uniform: bool = True,
+    start_harmonics: int | None = None,
+    truncation_estimate: float | None = None,
 ) -> Result:
-    """Energy dissipated in every ballast damper of one period per wheel passage.
+    """Energy dissipated in every ballast damper of one period per wheel passage, with its full error.
+
+    Every result carries ``error_estimate`` = quadrature + harmonic truncation + period length
+    and is ``converged`` exactly when that sum is within ``settings.tolerance`` (docs/MODEL.md,
+    "The error of a result"):
+
+    - quadrature: the adaptive Gauss-Kronrod rules' estimate;
+    - truncation: the larger of the pass at nh against one at nh + 1 (:func:`~trackdeg.core.
+      harmonics.pair_error`) and the uniform-track proxy (:func:`~trackdeg.core.harmonics.
+      proxy_error`), whether nh is pinned or automatic; a uniform track against its own
+      converged one-support series;
+    - period: the §3.2 end criterion, its ring form (N1 = 0 or N3 = 0) or its seam form
+      (measured periods) (:func:`trackdeg.core.checks.period_check`).
 
     Parameters
     ----------
@@ -351,18 +273,30 @@ def solve(
     speed : float
         v [m/s], 0 < v < the track's critical speed.
     settings : SolverSettings, optional
-        Numerical settings (default :class:`SolverSettings`).
+        Numerical settings (default :class:`SolverSettings`: automatic harmonics).
     with_uniform : bool
-        Also compute the uniform-track reference energy E_u (``Result.uniform_energy``) and
-        the §3.2 end check of a hotspot period (default). False skips both (E_u is then the
-        mean of the E_i and ``settings["end_deviation"]`` None): for reference solves and
-        cross-checks that need the E_i only.
+        Kept for callers of 0.2; every solve now computes E_u and its period check.
+    start_harmonics : int, optional
+        Automatic harmonics: the nh to try first (a sweep passes the nh of the previous speed;
+        the required nh changes slowly with speed). The choice never goes below it.
+    truncation_estimate : float, optional
+        A truncation estimate the caller measured for this nh on a comparable period (the
+        pipeline: on the worst section of a group); replaces the pass at nh + 1. The uniform
+        proxy still applies. Pinned harmonics only.
 
     Returns
     -------
     Result
         E_i [J] and the indicators of §3.3 in [1]; ``converged`` False (and a
-        :class:`ConvergenceWarning`) when the error estimate exceeds the tolerance.
+        :class:`ConvergenceWarning` that names the failing part and its size) when the error
+        estimate exceeds the tolerance.
+
+    Raises
+    ------
+    ParameterError
+        Non-physical speed; or the passes needed exceed the cost budget of
+        :mod:`trackdeg.core.budget` (``harmonics`` when pinned nh drives the cost, ``period``
+        when the period is too long for even nh = 1 and its check).
 
     Notes
     -----
@@ -370,28 +304,88 @@ def solve(
     exp(j 2 pi (m - n) i / N) in Eq. 25/27, exp(-j omega l*/v) in Eq. 9, the m in Eq. 8.
     The frequency integrals run over omega >= 0 using Theta(-omega) = P conj(Theta) P.
     """
+    del with_uniform  # every solve computes E_u (class 0 of the same nodes) and checks its period
     settings = settings or SolverSettings()
     _check_speed(track, speed)
     tol = settings.tolerance
-    if settings.harmonics is not None:
-        p = _solve_fixed(track, wheel, speed, settings.harmonics, settings, with_uniform)
-        trunc_err = float("nan")
+    uniform = track.is_uniform
+    cap = settings.max_harmonics
+    capped: str | None = None
+    if truncation_estimate is not None and settings.harmonics is None:
+        raise ParameterError("truncation_estimate", "applies to pinned harmonics only")
+    if uniform:
+        one = track.uniform(1)
+        if settings.harmonics is not None:
+            nh = settings.harmonics
+            _check_budget(track, speed, settings, nh, nh)
+            # its check: the one-support series up to the reference harmonics
+            top = proxy_reference_harmonics(track.sleeper_spacing, speed, nh)
+            budget.check_pass(one, top, speed, settings.method, "harmonics",
+                              f"the truncation check of nh = {nh} (the uniform track's series to nh = {top})")
+        else:
+            _check_budget(track, speed, settings, 1, 1)
+            nh = _uniform_choice(one, wheel, speed, settings, cap=_affordable(track, speed, settings, cap))[0]
+        main = solve_pass(track, wheel, speed, nh, settings, with_uniform=True,
+                          max_panels=budget.node_budget(track, nh, settings.method))
+        e_inf, top = uniform_limit(one.rail, one.sleeper_spacing, one.reference, wheel, speed, settings, nh)
+        trunc = abs(float(np.mean(main.energy)) / e_inf - 1.0) if e_inf > 0 else 0.0
+        pair, proxy, check, ref_nh = None, None, "uniform-series", top
+        if settings.harmonics is None and trunc + main.quad_error > tol and nh >= cap:
+            capped = f"max_harmonics = {settings.max_harmonics}" if cap == settings.max_harmonics else "the work budget"
+        per, e_uni = _period(track, wheel, speed, settings, main)
     else:
-        prev = _solve_fixed(track, wheel, speed, 1, settings)
-        nh = 2
+        if settings.harmonics is not None:
+            nh = settings.harmonics
+            _check_budget(track, speed, settings, nh, nh if truncation_estimate is not None else nh + 1)
+        else:
+            _check_budget(track, speed, settings, 1, 2)
+            # start where the uniform-track proxy alone is within the tolerance (cheap one-support
+            # solves): below it the result would fail anyway, and a pass of this period costs more
+            nh = _proxy_start(track, wheel, speed, settings, max(1, min(start_harmonics or 1, cap - 1)), tol, cap)
+        main = solve_pass(track, wheel, speed, nh, settings, with_uniform=True,
+                          max_panels=budget.node_budget(track, nh, settings.method))
+        spent = budget.pass_cost(track, nh, speed, settings.method).work
         while True:
-            p = _solve_fixed(track, wheel, speed, nh, settings, with_uniform)
-            trunc_err = truncation_error(prev.energy, prev.nt, p.energy, p.nt)
-            if trunc_err + p.quad_error <= tol or nh >= settings.max_harmonics:
+            proxy = proxy_error(track, wheel, speed, settings, nh)
+            if truncation_estimate is not None:
+                pair, check, ref_nh, cmp = float(truncation_estimate), "supplied", None, None
+            else:
+                cmp = solve_pass(track, wheel, speed, nh + 1, settings, with_uniform=True,
+                                 max_panels=budget.node_budget(track, nh + 1, settings.method))
+                pair, check, ref_nh = pair_error(main.energy, main.nt, cmp.energy, cmp.nt), "pair", nh + 1
+            trunc = max(pair, proxy)
+            per, e_uni = _period(track, wheel, speed, settings, main)
+            total = main.quad_error + trunc + per.error
+            if settings.harmonics is not None or total <= tol or per.error + main.quad_error > tol:
                 break
-            prev, nh = p, nh + 1
-    error = (trunc_err if math.isfinite(trunc_err) else 0.0) + p.quad_error
-    converged = p.quad_converged and error <= tol
-    problems = [] if converged else [f"error estimate {error:.2g} above tolerance {tol:g}"]
+            spent += budget.pass_cost(track, nh + 1, speed, settings.method).work
+            # failed: the pair falls with nh, so one more; a resonance still ahead (the proxy
+            # failed) is jumped to: the smallest nh whose proxy is within what remains
+            room = max(tol - per.error - main.quad_error, 0.0)
+            nxt = nh + 1 if pair >= proxy else _proxy_start(track, wheel, speed, settings, nh + 1, room, cap)
+            following = budget.pass_cost(track, nxt + 1, speed, settings.method)
+            if nxt + 1 > cap or cmp is None or not following.fits() or spent + following.work > budget.MAX_SOLVE_WORK:
+                capped = (f"max_harmonics = {settings.max_harmonics}" if nxt + 1 > settings.max_harmonics
+                          else "the work budget (trackdeg.core.budget)")
+                break
+            if nxt == nh + 1:
+                main = cmp
+            else:
+                main = solve_pass(track, wheel, speed, nxt, settings, with_uniform=True,
+                                  max_panels=budget.node_budget(track, nxt, settings.method))
+                spent += budget.pass_cost(track, nxt, speed, settings.method).work
+            nh = nxt
+    parts = ErrorParts(main.quad_error, trunc, per.error, tol, nh, check, pair, proxy, per.kind,
+                       main.quad_converged, capped, _undamped(track))
+    return _result(track, speed, settings, main, parts, per, e_uni, ref_nh, cap)
+
+
+def _result(track: Track, speed: float, settings: SolverSettings, p: Pass, parts: ErrorParts, per: PeriodCheck,
+            e_uni: float, ref_nh: int | None, cap: int) -> Result:
+    """The :class:`Result` of the reported pass, with its error parts and the message."""
     energy = p.energy
     dd, mdd, idx, rms, rms_dd = indicators(energy)
     dd_deg = float(dd[max(track.degraded)]) if track.degraded and max(track.degraded) < dd.size else float("nan")
-
     n = np.arange(-p.nt, p.nt + 1)
     Omega = 2.0 * np.pi * speed / track.period_length
     tc = np.linspace(0.0, track.period_length / speed, settings.history_points, endpoint=False)
@@ -401,32 +395,26 @@ def solve(
         th, rail_h, sleeper_h = _histories(track, speed, p, settings.history_points)
     else:
         th, rail_h, sleeper_h = np.zeros(0), np.zeros((track.n_supports, 0)), np.zeros((track.n_supports, 0))
-    if p.uniform_energy is not None:
-        e_uni = p.uniform_energy
-    elif with_uniform:
-        nh = int((p.nt - (track.n_supports - 1) // 2) // track.n_supports)
-        e_uni = uniform_energy(track, wheel, speed, uniform_settings(settings, nh))
-    else:
-        e_uni = float(np.mean(energy))
-    # §3.2: in a hotspot period the ends must be back at the uniform-track level
-    ends_nominal = track.supports[0] == track.reference and track.supports[-1] == track.reference
-    end_dev = None
-    if with_uniform and ends_nominal and not track.is_uniform:
-        end_dev = end_deviation(energy, e_uni)
-        if end_dev > tol:
-            converged = False
-            problems.append(f"the period is too short: the end supports are {end_dev:.2%} off the uniform "
-                            f"track (tolerance {tol:g}); lengthen N1/N3 (§3.2)")
-    nh_used = (p.nt - (track.n_supports - 1) // 2) // track.n_supports
+    message = describe(parts)
     info = {
         "method": settings.method,
-        "sleeper_harmonics": int(nh_used),
+        "sleeper_harmonics": int(parts.nh),
         "harmonics_nt": int(p.nt),
-        "tolerance": tol,
+        "harmonics_requested": settings.harmonics,
+        "harmonics_limit": int(cap),
+        "tolerance": settings.tolerance,
         "quadrature_tolerance": settings.quad_rtol,
         "quadrature_error": p.quad_error,
-        "truncation_error": None if not math.isfinite(trunc_err) else trunc_err,
-        "end_deviation": end_dev,
+        "truncation_error": parts.truncation,
+        "truncation_check": parts.truncation_check,
+        "truncation_pair": parts.truncation_pair,
+        "truncation_proxy": parts.truncation_proxy,
+        "truncation_reference_harmonics": ref_nh,
+        "end_deviation": per.end_deviation,
+        "period_error": per.error,
+        "period_check": per.kind,
+        "error_parts": {"quadrature": p.quad_error, "truncation": parts.truncation, "period": per.error},
+        "status": message,
         "frequency_nodes_theta": int(p.quad_theta.omega.size),
         "frequency_nodes_energy": int(p.quad_energy.omega.size),
         "n1": int(min(track.degraded)) if track.degraded else None,
@@ -435,33 +423,40 @@ def solve(
         "n_supports": track.n_supports,
         "solver_version": SOLVER_VERSION,
     }
-    if not converged:
-        warnings.warn(
-            f"solution at {speed * KMH_PER_M_PER_S:.1f} km/h not converged: {'; '.join(problems)}; "
-            "result flagged converged=False",
-            ConvergenceWarning,
-            stacklevel=2,
-        )
+    if not parts.converged:
+        warnings.warn(f"solution at {speed * KMH_PER_M_PER_S:.1f} km/h: {message}; result flagged converged=False",
+                      ConvergenceWarning, stacklevel=3)
     return Result(
-        energy=energy,
-        dd=dd,
-        mdd=mdd,
-        mdd_index=idx,
-        rms=rms,
-        rms_dd=rms_dd,
-        dd_degraded=dd_deg,
-        uniform_energy=e_uni,
-        speed=speed,
-        harmonics=n,
-        contact_force_harmonics=p.F,
-        contact_force_time=tc,
-        contact_force=force,
-        static_deflection=static_deflection,
-        history_time=th,
-        rail_displacement=rail_h,
-        sleeper_displacement=sleeper_h,
-        converged=converged,
-        error_estimate=error,
-        settings=info,
+        energy=energy, dd=dd, mdd=mdd, mdd_index=idx, rms=rms, rms_dd=rms_dd, dd_degraded=dd_deg,
+        uniform_energy=e_uni, speed=speed, harmonics=n, contact_force_harmonics=p.F, contact_force_time=tc,
+        contact_force=force, static_deflection=static_deflection, history_time=th, rail_displacement=rail_h,
+        sleeper_displacement=sleeper_h, converged=parts.converged, error_estimate=parts.total, settings=info,
     )
 
+
+def choose_harmonics(track: Track, wheel: Wheel, speed: float, settings: SolverSettings | None = None, *,
+                     start: int | None = None) -> tuple[int, float]:
+    """The sleeper harmonics the automatic choice of :func:`solve` takes for this period and
+    speed, and the truncation estimate it reached there [-].
+
+    For callers that fix nh for a group of similar periods (the pipeline: one traffic class on
+    one track) and then solve each with that nh (pinned, optionally with the group's estimate
+    as ``truncation_estimate``).
+
+    Parameters
+    ----------
+    track, wheel, speed, settings
+        As for :func:`solve` (``settings.harmonics`` is ignored: the choice is automatic).
+    start : int, optional
+        The nh to try first (:func:`solve`'s ``start_harmonics``).
+
+    Returns
+    -------
+    tuple
+        (nh, truncation error estimate at that nh).
+    """
+    base = replace(settings or SolverSettings(), harmonics=None, histories=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        r = solve(track, wheel, speed, base, start_harmonics=start)
+    return int(r.settings["sleeper_harmonics"]), float(r.settings["truncation_error"])

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -56,7 +57,27 @@ PARAMETER_KEYS = {
     "r": "section/degraded",
     "tolerance": "tolerance",
     "harmonics": "harmonics",
+    "quadrature_tolerance": "tolerance",
+    "period": "section (n1 + degraded + n3, or support_stiffness_MN_per_m: the supports of the period)",
 }
+
+#: Deepest nesting of a valid case file (top level -> section -> degraded -> a number) is 3;
+#: deeper files are refused before the schema (and Python's recursion) sees them [levels].
+MAX_CASE_DEPTH = 8
+
+
+def _depth_exceeds(data: Any, limit: int) -> bool:
+    """Whether ``data`` (decoded JSON) nests deeper than ``limit`` levels (iteratively: no
+    recursion, so any depth is safe)."""
+    stack = [(data, 0)]
+    while stack:
+        item, depth = stack.pop()
+        if isinstance(item, dict | list):
+            if depth >= limit:
+                return True
+            children = item.values() if isinstance(item, dict) else item
+            stack.extend((child, depth + 1) for child in children)
+    return False
 
 
 @dataclass(frozen=True)
@@ -72,6 +93,7 @@ class Case:
     n1: int | None = None  # as given in the file (None: chosen by convergence)
     n3: int | None = None
     damping_model: DampingModel = "constant_ratio"
+    source: str = "<case>"  # the file, for messages
 
     @property
     def n1_chosen(self) -> bool:
@@ -95,9 +117,60 @@ class Case:
                              self.damping_model)
 
 
-def solve_case_at(case: Case, speed: float) -> Result:
-    """Solve ``case`` at ``speed`` [m/s] (N1/N3 re-chosen there if the file left them open)."""
-    return solve(case.track_at(speed), case.wheel, speed, case.settings)
+def solve_case_at(case: Case, speed: float, *, start_harmonics: int | None = None) -> Result:
+    """Solve ``case`` at ``speed`` [m/s] (N1/N3 re-chosen there if the file left them open).
+
+    ``start_harmonics``: the nh to try first when the harmonics are automatic (a sweep passes
+    the previous speed's). A :class:`~trackdeg.errors.ParameterError` of the solver (its cost
+    budget) is raised as a :class:`~trackdeg.errors.CaseFileError` naming the case-file key.
+    """
+    try:
+        return solve(case.track_at(speed), case.wheel, speed, case.settings, start_harmonics=start_harmonics)
+    except ParameterError as exc:
+        if exc.parameter == "speed":
+            raise
+        raise CaseFileError(case.source, PARAMETER_KEYS.get(exc.parameter, exc.parameter), exc.problem) from exc
+
+
+def solve_case(case: Case) -> Result:
+    """Solve ``case`` at its own speed on its own period (N1/N3 as parsed); the solver's
+    :class:`~trackdeg.errors.ParameterError` (its cost budget) is raised as a
+    :class:`~trackdeg.errors.CaseFileError` naming the case-file key."""
+    try:
+        return solve(case.track, case.wheel, case.speed, case.settings)
+    except ParameterError as exc:
+        if exc.parameter == "speed":
+            raise
+        raise CaseFileError(case.source, PARAMETER_KEYS.get(exc.parameter, exc.parameter), exc.problem) from exc
+
+
+def sweep_case(case: Case, speeds: Sequence[float]) -> list[Result]:
+    """``case`` at every speed [m/s] of ``speeds``, in order, carrying the harmonic count from
+    one speed to the next (the automatic choice starts one below the previous speed's nh: the
+    required nh changes slowly with speed). Every result is checked as a single solve is
+    (:func:`trackdeg.core.solver.solve`); only where the search starts differs.
+
+    Parameters
+    ----------
+    case : Case
+        The parsed case (its settings; N1/N3 re-chosen per speed where the file left them open).
+    speeds : sequence of float
+        v [m/s].
+
+    Returns
+    -------
+    list of Result
+        One per speed.
+    """
+    case = replace(case, settings=replace(case.settings, histories=False))  # a sweep reports indicators only
+    out: list[Result] = []
+    start: int | None = None
+    for v in speeds:
+        r = solve_case_at(case, v, start_harmonics=start)
+        out.append(r)
+        if case.settings.harmonics is None:
+            start = max(1, int(r.settings["sleeper_harmonics"]) - 1)
+    return out
 
 
 def _non_finite(data: Any, path: str = "") -> str | None:
@@ -170,6 +243,9 @@ def parse_case(data: Any, source: str = "<case>") -> Case:
 
     from trackdeg.io.schemas import load_schema
 
+    if _depth_exceeds(data, MAX_CASE_DEPTH):
+        raise CaseFileError(source, "(top level)", f"nested deeper than {MAX_CASE_DEPTH} levels; a case file is "
+                            "an object of objects and lists at most 3 levels deep (schemas/v1/case.schema.json)")
     bad = _non_finite(data)
     if bad:
         raise CaseFileError(source, bad, "must be a finite number (NaN and infinity are not allowed)")
@@ -204,7 +280,7 @@ def parse_case(data: Any, source: str = "<case>") -> Case:
             supports = tuple(nominal.with_ballast_stiffness(k * N_PER_M_PER_MN_PER_M, damping_model) for k in stiff)
             differ = tuple(i for i, s in enumerate(supports) if s != nominal)
             track = Track(rail, spacing, supports, nominal, differ)
-            return Case(track, wheel, speed, settings, damping_model=damping_model)
+            return Case(track, wheel, speed, settings, damping_model=damping_model, source=source)
         ratios = [float(r) for r in section.get("degraded", [])]
         n1, n3 = section.get("n1"), section.get("n3")
         chosen = n1 is None or n3 is None
@@ -222,7 +298,7 @@ def parse_case(data: Any, source: str = "<case>") -> Case:
             n1 = 1
         track = hotspot_track(rail, nominal, ratios, n1, n3, spacing, damping_model)
         return Case(track, wheel, speed, settings, tuple(ratios), section.get("n1"), section.get("n3"),
-                    damping_model)
+                    damping_model, source)
     except ParameterError as exc:
         raise CaseFileError(source, PARAMETER_KEYS.get(exc.parameter, exc.parameter), exc.problem) from exc
 
@@ -238,4 +314,7 @@ def load_case(path: str | Path) -> Case:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise CaseFileError(str(path), f"(line {exc.lineno})", f"not valid JSON: {exc.msg}") from exc
+    except RecursionError as exc:
+        raise CaseFileError(str(path), "(top level)", f"nested too deep to read (deeper than {MAX_CASE_DEPTH} levels; "
+                            "a case file is at most 3 levels deep, schemas/v1/case.schema.json)") from exc
     return parse_case(data, str(path))

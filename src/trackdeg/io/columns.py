@@ -19,7 +19,9 @@ class ColumnSpec:
     """One column of the contract, read from the schema.
 
     ``kind`` is ``text``, ``integer`` or ``number``; bounds are in file units; values are
-    multiplied by ``si_factor`` to give ``si_name`` in SI units.
+    multiplied by ``si_factor`` to give ``si_name`` in SI units. Text columns may have a
+    ``max_length`` [characters] and a ``pattern`` (a regular expression the whole value must
+    match, ``pattern_description`` saying in words what it asks for).
     """
 
     name: str
@@ -36,6 +38,9 @@ class ColumnSpec:
     warn_minimum: float | None = None
     warn_maximum: float | None = None
     enum: tuple[str, ...] = ()
+    max_length: int | None = None
+    pattern: str | None = None
+    pattern_description: str = ""
 
 
 def column_specs(name: str, version: str = SCHEMA_VERSION) -> dict[str, ColumnSpec]:
@@ -74,6 +79,9 @@ def column_specs(name: str, version: str = SCHEMA_VERSION) -> dict[str, ColumnSp
             warn_minimum=prop.get("x-warn-minimum"),
             warn_maximum=prop.get("x-warn-maximum"),
             enum=tuple(v for v in prop.get("enum", ()) if v is not None),
+            max_length=prop.get("maxLength"),
+            pattern=prop.get("pattern"),
+            pattern_description=prop.get("x-pattern-description", ""),
         )
     return specs
 

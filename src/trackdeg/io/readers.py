@@ -25,6 +25,8 @@ one chunk plus the longest track, not the file.
 
 from __future__ import annotations
 
+import os
+import stat
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, Any
@@ -39,7 +41,15 @@ from trackdeg.io.columns import OPERATIONS_VARIABLE_MAP as OPERATIONS_VARIABLE_M
 from trackdeg.io.columns import PROFILE_VARIABLE_MAP as PROFILE_VARIABLE_MAP  # re-exported
 from trackdeg.io.columns import ColumnSpec as ColumnSpec  # re-exported
 from trackdeg.io.columns import column_specs
-from trackdeg.io.formats import HEAD_BYTES, csv_chunks, is_parquet, parquet_chunks, preflight_csv
+from trackdeg.io.formats import (
+    HEAD_BYTES,
+    csv_chunks,
+    file_rows,
+    is_parquet,
+    parquet_chunks,
+    preflight_csv,
+    record_lines,
+)
 from trackdeg.io.problems import ProblemLog
 from trackdeg.io.schemas import SCHEMA_VERSION
 from trackdeg.io.schemas import load_schema as load_schema  # re-exported
@@ -59,6 +69,51 @@ DEFAULT_CHUNK_ROWS = 500_000
 
 #: Allowed relative deviation of a sleeper step from the track's ``sleeper_spacing_m``.
 SPACING_TOLERANCE = 0.25
+
+
+def _bounds(name: str, column: str) -> tuple[float, float]:
+    spec = column_specs(name)[column]
+    lo = -np.inf if spec.minimum is None else float(spec.minimum)
+    hi = np.inf if spec.maximum is None else float(spec.maximum)
+    return lo, hi
+
+
+# the schema's plausible ranges of the sleeper number and the chainage [m]
+_SLEEPER_MIN, _SLEEPER_MAX = _bounds("profile", "sleeper")
+_CHAINAGE_MIN, _CHAINAGE_MAX = _bounds("profile", "chainage_m")
+
+
+def input_file_problem(path: str | Path) -> str | None:
+    """Why ``path`` cannot be read as an input file (``"no such file"``, ``"is a directory,
+    not a file"``, ``"is not a regular file ..."``, ``"cannot be read: permission denied"``),
+    or ``None`` if it can. The readers report it as a problem of the whole file; the commands
+    check their file arguments with it before anything else."""
+    p = Path(path)
+    try:
+        info = p.stat()
+    except FileNotFoundError:
+        return "no such file"
+    except NotADirectoryError:
+        return "no such file (a part of the path is a file, not a folder)"
+    except PermissionError:
+        return "cannot be read: permission denied"
+    except (OSError, ValueError) as err:  # a name too long, a NUL byte, a loop of links
+        return f"cannot be read: {getattr(err, 'strerror', None) or err}"
+    if stat.S_ISDIR(info.st_mode):
+        return "is a directory, not a file"
+    if not stat.S_ISREG(info.st_mode):
+        return "is not a regular file (a pipe, device or socket); save the data to a file first"
+    if not os.access(p, os.R_OK):
+        return "cannot be read: permission denied"
+    return None
+
+
+def _open_problem(path: Path, log: ProblemLog) -> bool:
+    """Log :func:`input_file_problem` of ``path`` as an error of the whole file; True if any."""
+    problem = input_file_problem(path)
+    if problem is not None:
+        log.add_error(None, None, problem)
+    return problem is not None
 
 
 def profile_frame(profile: TrackProfile) -> pd.DataFrame:
@@ -112,6 +167,9 @@ def read_operations(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]]:
         With every problem of the file.
     """
     path = Path(path)
+    log = ProblemLog(str(path))
+    if _open_problem(path, log):
+        raise InputError.from_logs(log)
     with path.open("rb") as buffer:
         data, meta, log = parse_operations(buffer, str(path))
     if not log.ok:
@@ -149,7 +207,8 @@ def parse_operations(buffer: IO[bytes], name: str) -> tuple[pd.DataFrame, dict[s
     if not check_columns(columns, specs, log):
         return empty, meta, log
     text_cols = [c for c, s in specs.items() if s.kind == "text"]
-    chunks = list(csv_chunks(buffer, columns, text_cols, 1_000_000, log))
+    lines = record_lines(buffer)
+    chunks = list(csv_chunks(buffer, columns, text_cols, 1_000_000, log, lines))
     if not log.ok:
         return empty, meta, log
     frame = pd.concat(chunks) if chunks else pd.DataFrame(columns=columns)
@@ -157,7 +216,7 @@ def parse_operations(buffer: IO[bytes], name: str) -> tuple[pd.DataFrame, dict[s
     if frame.empty:
         log.add_error(None, None, "the file has a header but no data rows")
         return empty, meta, log
-    rows = frame.index.to_numpy(dtype=np.int64) + 2
+    rows = file_rows(lines, frame.index.to_numpy(dtype=np.int64))
     data = validate_frame(frame, specs, rows, log)
     data = data[["line_id", "track", "traffic", *[s.si_name for c, s in specs.items()
                  if c not in ("line_id", "track", "traffic")], "row", "_bad"]]
@@ -264,6 +323,8 @@ def iter_profile(path: str | Path,
     meta = meta if meta is not None else {}
     meta.update({"file": str(path), "schema": f"profile/{SCHEMA_VERSION}", "columns": [],
                  "n_rows": 0, "warnings": log.warnings})
+    if _open_problem(path, log):
+        return
     with path.open("rb") as buffer:
         yield from _parse_profile(buffer, str(path), log, operations, chunk_rows, meta,
                                   parquet=is_parquet(path, buffer.read(4)))
@@ -274,13 +335,16 @@ def _parse_profile(buffer: IO[bytes], name: str, log: ProblemLog,
                    chunk_rows: int, meta: dict[str, Any], *, parquet: bool) -> Iterator[TrackProfile]:
     specs = column_specs("profile")
     buffer.seek(0)
+    lines = None
     if parquet:
         chunks, columns = parquet_chunks(buffer, chunk_rows, log)
     else:
         columns = preflight_csv(buffer.read(HEAD_BYTES), log)
         buffer.seek(0)
+        if columns is not None:
+            lines = record_lines(buffer)
         chunks = iter(()) if columns is None else csv_chunks(
-            buffer, columns, [c for c, s in specs.items() if s.kind == "text"], chunk_rows, log)
+            buffer, columns, [c for c, s in specs.items() if s.kind == "text"], chunk_rows, log, lines)
     if columns is None:
         return
     meta["columns"] = columns
@@ -289,7 +353,7 @@ def _parse_profile(buffer: IO[bytes], name: str, log: ProblemLog,
     assembler = _TrackAssembler(log)
     start = 0
     for chunk in chunks:
-        rows = np.arange(start, start + len(chunk), dtype=np.int64) + 2
+        rows = file_rows(lines, np.arange(start, start + len(chunk), dtype=np.int64))
         start += len(chunk)
         blank = chunk.isna().all(axis=1).to_numpy()
         chunk = chunk[~blank] if blank.any() else chunk  # blank lines carry no data
@@ -402,7 +466,11 @@ def _check_track(key: tuple[str, str], frame: pd.DataFrame, log: ProblemLog,
             spacing = ops.sleeper_spacing
             spacing_src = "the track's sleeper_spacing_m"
     sleeper = frame["sleeper"].to_numpy()
-    valid = np.isfinite(sleeper)
+    # rows whose sleeper number is an error already (not a number, not whole, out of range) take
+    # no part in the checks across rows: no second, misleading message about them
+    with np.errstate(invalid="ignore"):
+        valid = np.isfinite(sleeper) & (sleeper == np.round(sleeper))
+        valid &= (sleeper >= _SLEEPER_MIN) & (sleeper <= _SLEEPER_MAX)
     if not valid.all():
         frame = frame[valid]
         sleeper = sleeper[valid]
@@ -425,9 +493,11 @@ def _check_track(key: tuple[str, str], frame: pd.DataFrame, log: ProblemLog,
                  f"{s[i] + 1}-{s[i + 1] - 1} missing ({ds[i] - 1} sleepers, between rows "
                  f"{rows[i]} and {rows[i + 1]}); the gap is not bridged: no section spans it")
     chain = frame["chainage"].to_numpy()
-    dch = np.diff(chain)
-    ok = np.isfinite(dch)
     with np.errstate(invalid="ignore"):
+        usable = np.isfinite(chain) & (chain >= _CHAINAGE_MIN) & (chain <= _CHAINAGE_MAX)
+    dch = np.diff(np.where(usable, chain, 0.0))
+    ok = usable[:-1] & usable[1:]
+    with np.errstate(invalid="ignore", over="ignore"):
         not_inc = ok & (dch <= 0)
         step = dch / np.maximum(ds, 1)
         off = ok & ~not_inc & (np.abs(step - spacing) > SPACING_TOLERANCE * spacing)

@@ -6,7 +6,8 @@ variables (``TRACKDEG_DB_URL``, ``TRACKDEG_OUT_DIR``, ...). No other module read
 database URL, where a command-line ``--db`` wins).
 
 :func:`mask_url` renders a database URL with its password hidden; use it for every URL that
-goes into a log line or an error message.
+goes into a log line or an error message. :func:`url_has_password` tells whether a URL must not
+go where it would be stored in clear (a Prefect flow parameter).
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ import re
 from pathlib import Path
 
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from trackdeg.network.campaigns import DEFAULT_PLAN_J_PER_YEAR, DEFAULT_UNCHANGED_BAND, DEFAULT_URGENT_J_PER_YEAR
 
 #: The embedded default store: a SQLite file in the working directory, no server needed.
 DEFAULT_DB_URL = "sqlite:///trackdeg.db"
@@ -44,6 +47,12 @@ class Settings(BaseSettings):
         How long to wait for a PostgreSQL server to answer [s].
     test_pg_url : str or None
         PostgreSQL server URL for the store tests and benchmark (``TRACKDEG_TEST_PG_URL``).
+    urgent_j_per_year, plan_j_per_year : float
+        Score thresholds of the work list's priority bands ``urgent`` and ``plan`` [J/yr]
+        (``TRACKDEG_URGENT_J_PER_YEAR``, ``TRACKDEG_PLAN_J_PER_YEAR``; docs/WORKLIST.md).
+    unchanged_band : float
+        Relative score change within which a hotspot is ``unchanged`` between campaigns [-]
+        (``TRACKDEG_UNCHANGED_BAND``).
     """
 
     model_config = SettingsConfigDict(env_prefix="TRACKDEG_", extra="ignore")
@@ -54,6 +63,9 @@ class Settings(BaseSettings):
     db_busy_timeout_s: float = 30.0
     db_connect_timeout_s: int = 10
     test_pg_url: str | None = None
+    urgent_j_per_year: float = DEFAULT_URGENT_J_PER_YEAR
+    plan_j_per_year: float = DEFAULT_PLAN_J_PER_YEAR
+    unchanged_band: float = DEFAULT_UNCHANGED_BAND
 
 
 def get_settings() -> Settings:
@@ -67,6 +79,22 @@ def resolve_db_url(cli_value: str | None = None) -> str:
     if cli_value:
         return cli_value
     return get_settings().db_url
+
+
+def url_has_password(url: object) -> bool:
+    """True if the database URL ``url`` (a string or :class:`sqlalchemy.engine.URL`) carries a
+    password: ``scheme://user:password@host/db`` or a ``password=`` query argument (libpq
+    accepts both). A string SQLAlchemy cannot parse counts when it has a ``user:...@`` part."""
+    from sqlalchemy.engine import URL, make_url
+    from sqlalchemy.exc import ArgumentError
+
+    if url is None:
+        return False
+    try:
+        parsed = url if isinstance(url, URL) else make_url(str(url))
+    except (ArgumentError, ValueError):
+        return _USERINFO_PASSWORD.search(str(url)) is not None or "password=" in str(url).lower()
+    return bool(parsed.password) or any(k.lower() == "password" for k in parsed.query)
 
 
 def mask_url(url: object) -> str:

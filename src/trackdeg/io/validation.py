@@ -9,6 +9,7 @@ is raised here; :func:`validate_frame` returns the columns in SI units.
 from __future__ import annotations
 
 import difflib
+import re
 from collections.abc import Callable, Iterable
 from typing import Any
 
@@ -23,10 +24,37 @@ from trackdeg.units import N_PER_KN, N_PER_M_PER_MN_PER_M
 ROWS_LISTED = 200
 
 
+#: Largest magnitude :func:`format_value` writes out in full digits; beyond it, ``%.6g``.
+FULL_DIGITS_BELOW = 1e15
+#: Longest value quoted in a message [characters]; longer ones are cut (``...``).
+QUOTED_MAX_LENGTH = 60
+
+
 def format_value(value: float) -> str:
-    """``value`` with 6 significant digits, large ones in full (50000000, not 5e+07)."""
+    """``value`` compactly: 6 significant digits (``%.6g``), whole numbers below
+    :data:`FULL_DIGITS_BELOW` in full (50000000, not 5e+07), so a huge number reads ``1e+308``,
+    never 309 digits."""
     text = f"{value:.6g}"
-    return f"{value:.0f}" if "e+" in text else text
+    if "e+" in text and abs(value) < FULL_DIGITS_BELOW:
+        return f"{value:.0f}"
+    return text
+
+
+def quoted(value: object, limit: int = QUOTED_MAX_LENGTH) -> str:
+    """``repr`` of ``value`` for a message (control characters escaped), cut to ``limit``
+    characters of the value with ``...`` and its length where longer."""
+    text = str(value)
+    if len(text) <= limit:
+        return repr(text) if isinstance(value, str) else repr(value)
+    return f"{text[:limit]!r}... ({len(text)} characters)"
+
+
+def _first_unprintable(text: str) -> str:
+    """`` (U+XXXX at character i)`` of the first non-printable character of ``text``, or ``""``."""
+    for i, ch in enumerate(text, start=1):
+        if not ch.isprintable():
+            return f" (U+{ord(ch):04X} at character {i})"
+    return ""
 
 
 def _stiffness_hint(value: float) -> str:
@@ -152,12 +180,30 @@ def _check_text(raw: pd.Series, spec: ColumnSpec, rows: np.ndarray, log: Problem
         valid = ", ".join(spec.enum)
 
         def msg(v: str, valid: str = valid) -> str:
-            guess = _suggest(v, spec.enum)
+            guess = _suggest(v, spec.enum) if len(v) <= QUOTED_MAX_LENGTH else ""
             hint = f" (did you mean {guess!r}?)" if guess else ""
-            return f"unknown value {v!r}; valid: {valid}{hint}"
+            return f"unknown value {quoted(v)}; valid: {valid}{hint}"
 
         report_rows(log, unknown, rows, col, msg, values)
         bad |= unknown
+    if spec.max_length is not None or spec.pattern is not None:
+        # ids repeat on every row of a track: check each distinct value once
+        codes, uniques = pd.factorize(values)
+        distinct = [str(u) for u in uniques]
+    if spec.max_length is not None:
+        limit = spec.max_length
+        too_long = ~missing & np.array([len(u) > limit for u in distinct] or [False])[codes]
+        report_rows(log, too_long, rows, col,
+                    lambda v: f"{quoted(v)} is too long: at most {limit} characters (the store's column width)",
+                    values)
+        bad |= too_long
+    if spec.pattern is not None:
+        regex = re.compile(spec.pattern)
+        unmatched = ~missing & np.array([regex.search(u) is None for u in distinct] or [False])[codes]
+        what = spec.pattern_description or f"text matching {spec.pattern}"
+        report_rows(log, unmatched, rows, col,
+                    lambda v: f"{quoted(v)} is not {what}{_first_unprintable(v)}", values)
+        bad |= unmatched
     bad_rows |= bad
     return values
 
@@ -173,7 +219,7 @@ def _check_column(raw: pd.Series, spec: ColumnSpec, rows: np.ndarray, log: Probl
     values, unparsed = _numeric(raw)
     what = "an integer" if spec.kind == "integer" else "a number"
     raw_values = raw.to_numpy()
-    report_rows(log, unparsed, rows, col, lambda v: f"wrong type: {v!r} is not {what}", raw_values)
+    report_rows(log, unparsed, rows, col, lambda v: f"wrong type: {quoted(v)} is not {what}", raw_values)
     nan = np.isnan(values) & ~unparsed
     if not spec.nullable:
         report_rows(log, nan, rows, col, "missing value (empty or NaN)")
@@ -210,7 +256,7 @@ def _check_column(raw: pd.Series, spec: ColumnSpec, rows: np.ndarray, log: Probl
         def implausible_msg(v: float) -> str:
             hint = _stiffness_hint(v) if is_stiffness else ""
             if spec.minimum is not None and spec.maximum is not None:
-                rng = f"outside {fmt(lo)}-{fmt(hi)}{unit}"
+                rng = f"outside {fmt(lo)}{' to ' if lo < 0 else '-'}{fmt(hi)}{unit}"
             elif spec.minimum is not None:
                 rng = f"below {fmt(lo)}{unit}"
             else:
@@ -270,8 +316,10 @@ def validate_frame(frame: pd.DataFrame, specs: dict[str, ColumnSpec], rows: np.n
             out[spec.si_name] = values
         else:
             # unit conversion to SI, once, here: value_SI = value_file * x-si-factor of the
-            # schema (MN/m -> N/m, kNs/m -> N s/m, km/h -> m/s, kN -> N)
-            out[spec.si_name] = values * spec.si_factor if spec.si_factor != 1.0 else values
+            # schema (MN/m -> N/m, kNs/m -> N s/m, km/h -> m/s, kN -> N); a value too large
+            # to convert is an error already (out of range): no overflow warning for it
+            with np.errstate(over="ignore", invalid="ignore"):
+                out[spec.si_name] = values * spec.si_factor if spec.si_factor != 1.0 else values
     out["row"] = rows
     out["_bad"] = bad
     return pd.DataFrame(out)

@@ -26,6 +26,8 @@ from __future__ import annotations
 import bisect
 import warnings
 from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -149,3 +151,49 @@ def detect_hotspots(ratios: npt.ArrayLike, threshold: float = DEFAULT_THRESHOLD,
         else:
             out.append((a, b))
     return out
+
+
+#: How a hotspot's model section takes its supports (:mod:`trackdeg.network.sections`):
+#: ``idealised`` (the paper's N1/N2/N3 at the local baseline) or ``measured``.
+MAPPING_MODES: tuple[str, ...] = ("idealised", "measured")
+
+
+@dataclass(frozen=True)
+class DetectionSettings:
+    """The one set of detection settings of a run (``trackdeg sections``, ``trackdeg run``, the
+    ``rank-network`` flow and its deployment all take these, and the store keeps them with
+    the run).
+
+    Attributes
+    ----------
+    threshold : float
+        A support is degraded where r = k / baseline < threshold [-], 0 < threshold <= 1.
+    half_window : int
+        W of the rolling-median baseline [sleepers], >= 1.
+    merge_gap : int
+        Hotspots at most this many non-degraded sleepers apart merge [sleepers], >= 0.
+    mode : {"idealised", "measured"}
+        How the model sections take their supports (:data:`MAPPING_MODES`).
+    """
+
+    threshold: float = DEFAULT_THRESHOLD
+    half_window: int = DEFAULT_HALF_WINDOW
+    merge_gap: int = DEFAULT_MERGE_GAP
+    mode: str = "idealised"
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.threshold, int | float) and 0.0 < float(self.threshold) <= 1.0):
+            raise SectionError(f"threshold must be in (0, 1], got {self.threshold!r}")
+        if isinstance(self.half_window, bool) or not isinstance(self.half_window, int) or self.half_window < 1:
+            raise SectionError(f"half_window must be an integer >= 1 sleeper, got {self.half_window!r}")
+        if isinstance(self.merge_gap, bool) or not isinstance(self.merge_gap, int) or self.merge_gap < 0:
+            raise SectionError(f"merge_gap must be an integer >= 0 sleepers, got {self.merge_gap!r}")
+        if self.mode not in MAPPING_MODES:
+            raise SectionError(f"unknown mode {self.mode!r}; valid: {', '.join(MAPPING_MODES)}")
+        object.__setattr__(self, "threshold", float(self.threshold))
+
+    def as_mapping(self) -> dict[str, Any]:
+        """``{"threshold", "half_window", "merge_gap", "mode"}``: the keyword arguments of
+        :func:`trackdeg.pipeline.steps.load_and_map` and the run's stored ``detection``."""
+        return {"threshold": self.threshold, "half_window": self.half_window, "merge_gap": self.merge_gap,
+                "mode": self.mode}

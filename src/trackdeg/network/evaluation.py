@@ -98,6 +98,10 @@ class Evaluation:
         Index of that support in the profiles.
     solve_s : float
         Wall time of the solve [s].
+    sleeper_harmonics : int
+        Sleeper harmonics nh of the solve [-] (the rail and force expansions keep
+        Nt = nh N + (N - 1) // 2 harmonics of the period, Eq. (11) in [1]); 0 where the
+        evaluation was not solved (synthetic runs built without the solver).
 
     Raises
     ------
@@ -136,6 +140,7 @@ class Evaluation:
     sleeper_displacement_m: np.ndarray
     degraded_index: int
     solve_s: float = 0.0
+    sleeper_harmonics: int = 0
 
     def __post_init__(self) -> None:
         owner = f"evaluation {self.section_key!r}/{self.traffic!r}"
@@ -158,7 +163,10 @@ class Evaluation:
         # DD_i exists for i = 0 .. N-2 (Eq. (45)): the MDD lies between supports i and i+1
         if n > 1 and not 0 <= self.mdd_index < n - 1:
             raise ParameterError("mdd_index", f"{owner}: {self.mdd_index} lies outside DD_0 .. DD_{n - 2}")
+        if self.sleeper_harmonics < 0:
+            raise ParameterError("sleeper_harmonics", f"{owner}: must be >= 0, got {self.sleeper_harmonics}")
         object.__setattr__(self, "converged", bool(self.converged))
+        object.__setattr__(self, "sleeper_harmonics", int(self.sleeper_harmonics))
 
     # ----------------------------------------------------------------- derived views
     @property

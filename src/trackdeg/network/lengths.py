@@ -38,6 +38,7 @@ __all__ = [
     "network_lengths_key",
     "network_section_lengths",
     "prime_network_lengths",
+    "quantised_support",
 ]
 
 #: A quantised calibration key: (rail, nominal support, ratios, wheel, speed [m/s],
@@ -56,6 +57,23 @@ def _quantise_down(value: float, step: float) -> float:
     """``value`` rounded down to a relative (log-scale) grid of ratio 1 + step (a softer
     subgrade has the longer wake, so rounding down is the conservative side)."""
     return float(math.exp(math.floor(math.log(value) / math.log1p(step) + 1e-9) * math.log1p(step)))
+
+
+def quantised_support(nominal: Support) -> Support:
+    """``nominal`` on the calibration grid: the ballast stiffness [N/m] rounded down on the
+    20 % grid (:data:`BALLAST_STIFFNESS_STEP`; a softer subgrade has the longer wake), the
+    ballast damping [N s/m] at the same damping ratio c_b / k_b, pad stiffness [N/m], pad
+    damping [N s/m] and sleeper mass [kg] to 3 significant digits (so float noise cannot split
+    a group). Shared by the N1/N3 keys (:func:`network_lengths_key`) and the harmonic groups
+    (:func:`trackdeg.network.harmonic_groups.harmonics_group_key`)."""
+
+    def sig3(x: float) -> float:
+        return float(f"{x:.3g}")
+
+    kb = _quantise_down(nominal.ballast_stiffness, BALLAST_STIFFNESS_STEP) if nominal.ballast_stiffness > 0 else 0.0
+    damping_ratio = nominal.ballast_damping / nominal.ballast_stiffness if nominal.ballast_stiffness > 0 else 0.0
+    return Support(sig3(nominal.pad_stiffness), sig3(nominal.pad_damping), sig3(nominal.sleeper_mass), kb,
+                   kb * sig3(damping_ratio))
 
 
 def network_lengths_key(
@@ -87,14 +105,7 @@ def network_lengths_key(
     LengthsKey
         The key; :func:`lengths_for_key` calibrates it.
     """
-
-    def sig3(x: float) -> float:
-        return float(f"{x:.3g}")
-
-    kb = _quantise_down(nominal.ballast_stiffness, BALLAST_STIFFNESS_STEP) if nominal.ballast_stiffness > 0 else 0.0
-    damping_ratio = nominal.ballast_damping / nominal.ballast_stiffness if nominal.ballast_stiffness > 0 else 0.0
-    q_nominal = Support(sig3(nominal.pad_stiffness), sig3(nominal.pad_damping), sig3(nominal.sleeper_mass), kb,
-                        kb * sig3(damping_ratio))
+    q_nominal = quantised_support(nominal)
     r_min = min((float(r) for r in ratios), default=1.0)
     q_ratios = (max(0.0, math.floor(r_min / RATIO_STEP + 1e-9) * RATIO_STEP),) * len(ratios)
     q_speed = (math.ceil(round(speed * KMH_PER_M_PER_S, 6) / SPEED_STEP_KMH) * SPEED_STEP_KMH

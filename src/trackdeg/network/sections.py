@@ -46,8 +46,9 @@ References
 
 from __future__ import annotations
 
+import hashlib
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -82,6 +83,7 @@ __all__ = [
     "DEFAULT_SPEED",
     "DEFAULT_THRESHOLD",
     "DIRECTIONS",
+    "MAX_NOMINAL_SUPPORTS",
     "MODES",
     "Direction",
     "Hotspot",
@@ -92,10 +94,13 @@ __all__ = [
     "TrackSummary",
     "analyse_track",
     "build_sections",
+    "check_section_keys",
     "default_lengths",
     "detect_hotspots",
     "nominal_support",
+    "key_part",
     "rolling_median_baseline",
+    "section_key",
     "sleeper_support",
     "stiffness_ratios",
     "track_directions",
@@ -106,6 +111,10 @@ assert _TOP_SPEED is not None  # Table 1 of [1] gives the top speed
 #: Speed the N1/N3 are chosen for where a track has no traffic: the top speed of Table 1 in [1],
 #: 300 km/h [m/s].
 DEFAULT_SPEED: float = _TOP_SPEED
+
+#: The most supports N1 or N3 a section may have [-]: the calibration (§3.2 in [1]) gives tens
+#: to a few hundred; more would only exhaust memory.
+MAX_NOMINAL_SUPPORTS = 5000
 
 Mode = Literal["idealised", "measured"]
 Direction = Literal["up", "down", "both"]
@@ -309,9 +318,10 @@ class Section:
 
     @property
     def key(self) -> str:
-        """``line_id/track/first-last/direction``: unique per section of a network."""
+        """``line_id/track/first-last/direction``: unique per section of a network, for any
+        ids (:func:`section_key`)."""
         h = self.hotspot
-        return f"{h.line_id}/{h.track}/{h.first_sleeper}-{h.last_sleeper}/{self.direction}"
+        return section_key(h.line_id, h.track, h.first_sleeper, h.last_sleeper, self.direction)
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON object of ``trackdeg sections --json`` (file units: MN/m, km/h)."""
@@ -331,6 +341,60 @@ class Section:
             "n_supports": self.track.n_supports, "n_filled": self.n_filled,
             "rows": list(h.rows), "key": self.key,
         }
+
+
+# --------------------------------------------------------------------------------------
+# Section keys
+# --------------------------------------------------------------------------------------
+#: Longest section key [characters]: the width of the store's ``hotspots.hotspot_key`` column.
+SECTION_KEY_MAX_LENGTH = 200
+#: Hex digits of the SHA-256 that end a key cut to :data:`SECTION_KEY_MAX_LENGTH`.
+SECTION_KEY_DIGEST = 16
+
+
+def key_part(text: str) -> str:
+    """``text`` as one ``/``-separated part of a section key: ``%`` -> ``%25`` and ``/`` ->
+    ``%2F`` (percent-encoding, as in URLs), everything else unchanged, so no id can fake the
+    separator and ordinary ids read as they are (``"L001"`` -> ``"L001"``,
+    ``"A/1"`` -> ``"A%2F1"``)."""
+    return text.replace("%", "%25").replace("/", "%2F")
+
+
+def section_key(line_id: str, track: str, first_sleeper: int, last_sleeper: int, direction: str) -> str:
+    """The key of a section: ``line_id/track/first-last/direction`` with each id through
+    :func:`key_part`, so distinct (line, track, sleepers, direction) give distinct keys
+    (line ``"A/1"`` track ``"2"``: ``A%2F1/2/...``; line ``"A"`` track ``"1/2"``:
+    ``A/1%2F2/...``). The key of ordinary ids (no ``/``, no ``%``) is the plain
+    ``L001/1/3301-3303/up``. A key longer than :data:`SECTION_KEY_MAX_LENGTH` (the store's
+    column) keeps its sleepers and direction and has its ids cut, ending in ``~`` and
+    :data:`SECTION_KEY_DIGEST` hex digits of the SHA-256 of the whole key."""
+    tail = f"/{first_sleeper}-{last_sleeper}/{direction}"
+    head = f"{key_part(line_id)}/{key_part(track)}"
+    key = head + tail
+    if len(key) <= SECTION_KEY_MAX_LENGTH:
+        return key
+    digest = hashlib.sha256(key.encode("utf-8")).hexdigest()[:SECTION_KEY_DIGEST]
+    keep = max(0, SECTION_KEY_MAX_LENGTH - len(tail) - len(digest) - 1)
+    return f"{head[:keep]}~{digest}{tail}"
+
+
+def check_section_keys(sections: Iterable[Section]) -> None:
+    """:class:`~trackdeg.errors.SectionError` if two sections share a key (only possible for
+    keys cut to :data:`SECTION_KEY_MAX_LENGTH` whose digests collide, or for sections built
+    twice): the check before anything is solved, naming both sections' lines, tracks,
+    sleepers and profile rows."""
+    seen: dict[str, Section] = {}
+    for sec in sections:
+        other = seen.setdefault(sec.key, sec)
+        if other is sec:
+            continue
+        a, b = other.hotspot, sec.hotspot
+        raise SectionError(
+            f"two sections have the key {sec.key!r}: line {a.line_id!r} track {a.track!r} sleepers "
+            f"{a.first_sleeper}-{a.last_sleeper} ({other.direction}, profile row {a.rows[0] if a.rows else '?'}) "
+            f"and line {b.line_id!r} track {b.track!r} sleepers {b.first_sleeper}-{b.last_sleeper} "
+            f"({sec.direction}, profile row {b.rows[0] if b.rows else '?'}); rename one of the tracks"
+        )
 
 
 # --------------------------------------------------------------------------------------
@@ -446,8 +510,8 @@ def build_sections(
         raise SectionError(f"unknown direction {direction!r}; valid: {', '.join(DIRECTIONS)}")
     if (n1 is None) != (n3 is None):
         raise SectionError("give both n1 and n3, or neither (to calibrate them)")
-    if n1 is not None and n3 is not None and (n1 < 0 or n3 < 0):
-        raise SectionError(f"n1 and n3 must be >= 0, got n1={n1}, n3={n3}")
+    if n1 is not None and n3 is not None and not (0 <= n1 <= MAX_NOMINAL_SUPPORTS and 0 <= n3 <= MAX_NOMINAL_SUPPORTS):
+        raise SectionError(f"n1 and n3 must be >= 0 and at most {MAX_NOMINAL_SUPPORTS}, got n1={n1}, n3={n3}")
     if direction == "both":
         return [s for d in ("up", "down") for s in build_sections(
             analysis, hotspot, mode=mode, direction=d, n1=n1, n3=n3, lengths=lengths,

@@ -2,29 +2,36 @@
 sequenced by the one orchestrator, :func:`trackdeg.pipeline.orchestrator.evaluate_network`.
 
 The flow builds a :class:`~trackdeg.pipeline.orchestrator.Runner` whose steps are these tasks
-(:func:`flow_runner`) and hands it to ``evaluate_network``, which times the steps, ranks the
-run once and builds the result; nothing is re-sequenced here. Tasks, in the order it calls them:
+(:func:`flow_runner`) and hands it to ``evaluate_network``, which checks the store and the output
+folder first, times the steps, ranks the run once and builds the result; nothing is
+re-sequenced here. Tasks, in the order it calls them:
 
 1. ``ingest-and-map`` — :func:`trackdeg.pipeline.steps.load_and_map` (bad input fails here, before
    anything is written; the N1/N3 calibrations run where the solves run);
-2. ``evaluate`` — :func:`trackdeg.pipeline.steps.evaluate_section`, one task per section x traffic
-   class (``task.map``), cached on :func:`trackdeg.pipeline.steps.evaluation_cache_key` (section key
-   and model content, traffic class, solver version and settings) with persisted results, so a
-   re-run after a crash reuses every finished solve (``evaluate-batch`` above
-   :data:`AUTO_BATCH_THRESHOLD` solves: :func:`trackdeg.pipeline.steps.solve_batch`);
+2. ``evaluate-batch`` — :func:`trackdeg.pipeline.steps.solve_batch` of a batch of section x
+   traffic class jobs, at every network size (:func:`auto_batch_size`: a Prefect task run costs
+   ~50-100 ms, more than a solve), cached on the jobs'
+   :func:`trackdeg.pipeline.steps.evaluation_cache_key` (everything that reaches the stored
+   rows: the whole section with its sleeper numbers and chainages, the traffic class, the
+   solver version and settings) with persisted results, so a re-run after a crash reuses every
+   finished batch and a re-surveyed line is solved again (``batch_size=1``: one ``evaluate``
+   task per solve);
 3. ``store`` — :func:`trackdeg.pipeline.steps.write_store` (one transaction, idempotent by run
    key), retried 3 times after 1, 2 and 4 s;
 4. ``recordings`` — :func:`trackdeg.pipeline.steps.record_run`: MCAP and Rerun files, staged in a
-   temporary folder and moved into ``out_dir`` at the end (on Dask, the MCAP file is written on a
-   worker meanwhile);
+   hidden folder inside ``out_dir`` and renamed into it at the end (on Dask, the MCAP file is
+   written on a worker meanwhile);
 5. ``artifact`` — a markdown artifact ``hotspot-ranking`` with the top hotspots and the
    per-line summary.
 
-Where the solves run: the flow's task runner (:data:`LOCAL_TASK_RUNNER`, see
-``docs/DEPLOYMENT.md`` for the measured choice), or with ``dask_address`` a prefect-dask
-``DaskTaskRunner(address=...)``. Dask workers need a Prefect API to report to: run them
-against a Prefect server (``PREFECT_API_URL``); without one every worker process starts its
-own temporary server (slow, but correct), and the flow logs a warning saying so.
+The store URL never needs to be a flow parameter (those are stored in the Prefect database and
+shown in its UI): see :func:`rank_network` for ``db_url`` / ``db_url_secret``.
+
+Where the solves run: the flow's task runner (:data:`LOCAL_TASK_RUNNER`, each batch over the
+local worker processes, see ``docs/DEPLOYMENT.md`` for the measured choice), or with
+``dask_address`` a prefect-dask ``DaskTaskRunner(address=...)``. Dask workers need a Prefect API
+to report to: run them against a Prefect server (``PREFECT_API_URL``); without one every worker
+process starts its own temporary server (slow, but correct), and the flow logs a warning saying so.
 
 Import this module only after the Prefect environment is set (``PREFECT_HOME``, telemetry
 off): :func:`trackdeg.cli.run.configure_prefect_environment` does it for the CLI.
@@ -47,7 +54,10 @@ from prefect.settings import PREFECT_API_URL
 from prefect.task_runners import ThreadPoolTaskRunner
 from prefect.utilities.annotations import quote
 
+from trackdeg.errors import FlowParameterError
+from trackdeg.network.detection import DEFAULT_HALF_WINDOW, DEFAULT_MERGE_GAP, DEFAULT_THRESHOLD
 from trackdeg.network.evaluation import Evaluation
+from trackdeg.network.harmonic_groups import GroupHarmonics
 from trackdeg.network.ranking import HotspotScore
 from trackdeg.network.sections import Section
 from trackdeg.network.types import TrafficClass
@@ -55,14 +65,19 @@ from trackdeg.pipeline import executors, steps
 from trackdeg.pipeline.orchestrator import Runner, evaluate_network
 from trackdeg.pipeline.results import Job, MappedNetwork, NetworkResult, RecordingPaths, StoreInputs
 
-#: Concurrent solves of the default (local) runner. Two threads on two cores: the solver's
-#: numpy kernels release the GIL for part of each solve (measured speed-up in DEPLOYMENT.md).
+#: Concurrent batches of the default (local) runner, and local worker processes per batch.
+#: Two on two cores: the batches' Prefect bookkeeping overlaps the other batch's solves.
 LOCAL_WORKERS = 2
 
-#: Above this many solves the flow batches them (AUTO_BATCH_SIZE per task, each batch over
-#: LOCAL_WORKERS processes): Prefect's per-task overhead (~50-100 ms measured) exceeds a solve.
-AUTO_BATCH_THRESHOLD = 400
-AUTO_BATCH_SIZE = 100
+#: Automatic batches (:func:`auto_batch_size`): about this many evaluate tasks per local worker
+#: process, each of MIN_BATCH_SIZE to MAX_BATCH_SIZE solves. Prefect's per-task overhead
+#: (~50-100 ms measured) exceeds a solve (10-40 ms); each batch runs over all local workers, so
+#: few batches balance well; a crash re-solves whole unfinished batches. Measured on the 20 km
+#: network (181 solves, 2 workers, one process, quiet VM): batches of 12 / 23 / 46 / 91 took
+#: 3.6-3.8 / 3.2-4.5 / 2.9-3.2 / 3.2-3.3 s, the plain pipeline's fork pool 2.7-3.2 s.
+BATCH_TASKS_PER_WORKER = 2
+MIN_BATCH_SIZE = 8
+MAX_BATCH_SIZE = 200
 
 #: The flow's default task runner.
 LOCAL_TASK_RUNNER: ThreadPoolTaskRunner[Any] = ThreadPoolTaskRunner(max_workers=LOCAL_WORKERS)
@@ -98,7 +113,8 @@ def _report(name: str, value: int) -> None:
 # --------------------------------------------------------------------------------------
 def evaluation_task_cache_key(context: TaskRunContext | None, parameters: dict[str, Any]) -> str:
     """Prefect ``cache_key_fn`` of the evaluate task (see :func:`trackdeg.pipeline.steps.evaluation_cache_key`)."""
-    return "evaluate-" + steps.evaluation_cache_key(parameters["section"], parameters["traffic"])
+    return "evaluate-" + steps.evaluation_cache_key(parameters["section"], parameters["traffic"],
+                                                    group=parameters.get("group"))
 
 
 @task(name="ingest-and-map", cache_policy=NO_CACHE)
@@ -121,25 +137,26 @@ def ingest_task(profile: str, operations: str, mapping: dict[str, Any],
 
 @task(name="evaluate", cache_key_fn=evaluation_task_cache_key, persist_result=True,
       task_run_name="evaluate {section.key} {traffic.name}")
-def evaluate_task(section: Section, traffic: TrafficClass) -> Evaluation:
-    """One solve (cached on content; a cached result does not run this body)."""
-    out = steps.evaluate_section(section, traffic)
+def evaluate_task(section: Section, traffic: TrafficClass, group: GroupHarmonics | None = None) -> Evaluation:
+    """One solve (cached on content; a cached result does not run this body); ``group``: the
+    calibrated harmonics of its (track, class) group (:mod:`trackdeg.pipeline.harmonics`)."""
+    out = steps.evaluate_section(section, traffic, group=group)
     get_run_logger().debug("solved %s %s in %.3f s", section.key, traffic.name, out.solve_s)
     return out
 
 
 def evaluation_batch_cache_key(context: TaskRunContext | None, parameters: dict[str, Any]) -> str:
     """Prefect ``cache_key_fn`` of the batch task: a hash of its jobs' cache keys, in order."""
-    keys = "".join(steps.evaluation_cache_key(s, t) for s, t in parameters["jobs"])
+    keys = "".join(steps.evaluation_cache_key(s, t, group=g) for s, t, g in parameters["jobs"])
     return "evaluate-batch-" + hashlib.sha256(keys.encode("ascii")).hexdigest()
 
 
 @task(name="evaluate-batch", cache_key_fn=evaluation_batch_cache_key, persist_result=True,
       task_run_name="evaluate-batch from {jobs[0][0].key}")
 def evaluate_batch_task(jobs: list[Job], workers: int = 1) -> list[Evaluation]:
-    """Several solves in one task run (``batch_size`` > 1: less Prefect overhead per solve on big
-    networks; a crash then re-solves whole unfinished batches), over ``workers`` local processes
-    (:func:`trackdeg.pipeline.steps.solve_batch`; 1 on Dask workers)."""
+    """Several solves in one task run (the default at every size, :func:`auto_batch_size`: less
+    Prefect overhead per solve; a crash then re-solves whole unfinished batches), over
+    ``workers`` local processes (:func:`trackdeg.pipeline.steps.solve_batch`; 1 on Dask workers)."""
     return steps.solve_batch(jobs, workers)
 
 
@@ -161,7 +178,8 @@ def store_task(db_url: str | None, inputs: StoreInputs, ranking: Sequence[Hotspo
 def recordings_task(mapped: MappedNetwork, evaluations: list[Evaluation], inputs: StoreInputs,
                     ranking: Sequence[HotspotScore], outcome: Any, out_dir: str, db_url: str | None,
                     dask_address: str | None = None) -> RecordingPaths:
-    """Write ``run-<id>.mcap`` / ``.rrd`` into a staging folder, then move them into ``out_dir``
+    """Write ``run-<id>-<key8>.mcap`` / ``.rrd`` into a staging folder inside ``out_dir``, then
+    rename them into ``out_dir``
     (:func:`trackdeg.pipeline.steps.record_run`; with ``dask_address``, the MCAP file is written
     on a worker of that cluster meanwhile)."""
     t0 = time.perf_counter()
@@ -209,11 +227,19 @@ def _collect(futures: Sequence[PrefectFuture[Any]], sizes: Sequence[int] | None 
     return [f.result() for f in futures]
 
 
+def auto_batch_size(n_jobs: int, workers: int = LOCAL_WORKERS) -> int:
+    """Solves per evaluate task for ``n_jobs`` solves on ``workers`` local processes:
+    ``ceil(n_jobs / (BATCH_TASKS_PER_WORKER * workers))`` within MIN_BATCH_SIZE..MAX_BATCH_SIZE
+    (20 km, 181 solves: 4 tasks of 46; 100 km, 965: 5 of 200; 1,000 km, 9,432: 48 of 200)."""
+    per_task = -(-n_jobs // (BATCH_TASKS_PER_WORKER * max(1, workers)))  # ceil
+    return max(MIN_BATCH_SIZE, min(MAX_BATCH_SIZE, per_task))
+
+
 def evaluate_jobs(jobs: list[Job], dask_address: str | None = None, batch_size: int | None = None) -> list[Evaluation]:
-    """Every job's evaluation, in order, as ``evaluate`` tasks (or ``evaluate-batch`` tasks of
-    ``batch_size`` jobs; default: 1 up to :data:`AUTO_BATCH_THRESHOLD` jobs, else
-    :data:`AUTO_BATCH_SIZE` on the local runner) on the flow's task runner or, with
-    ``dask_address``, on a ``DaskTaskRunner`` there. Logs the solve rate."""
+    """Every job's evaluation, in order, as ``evaluate-batch`` tasks of ``batch_size`` jobs
+    (default: :func:`auto_batch_size` locally, :func:`trackdeg.pipeline.executors.dask_batch_size`
+    for the cluster's threads on Dask; 1: one ``evaluate`` task per job) on the flow's task
+    runner or, with ``dask_address``, on a ``DaskTaskRunner`` there. Logs the solve rate."""
     t0 = time.perf_counter()
     evaluations = _evaluate(jobs, dask_address, batch_size)
     elapsed = time.perf_counter() - t0
@@ -226,7 +252,8 @@ def _evaluate(jobs: list[Job], dask_address: str | None, batch_size: int | None 
     if not jobs:
         return []
     if batch_size is None:
-        batch_size = AUTO_BATCH_SIZE if dask_address is None and len(jobs) > AUTO_BATCH_THRESHOLD else 1
+        batch_size = (auto_batch_size(len(jobs)) if dask_address is None
+                      else executors.dask_batch_size(len(jobs), executors.dask_threads(dask_address)))
     if batch_size > 1:
         batches = [jobs[i:i + batch_size] for i in range(0, len(jobs), batch_size)]
         if dask_address is None:
@@ -239,9 +266,10 @@ def _evaluate(jobs: list[Job], dask_address: str | None, batch_size: int | None 
     if dask_address is None:
         # quote(): no parameter introspection of the (deep) section dataclasses; it cost
         # ~50 ms per task run, more than the solve itself.
-        return _collect(evaluate_task.map([quote(s) for s, _ in jobs], [quote(t) for _, t in jobs]))
+        return _collect(evaluate_task.map([quote(s) for s, _, _ in jobs], [quote(t) for _, t, _ in jobs],
+                                          [quote(g) for _, _, g in jobs]))
     # plain parameters here: a runner's own submit() does not unwrap quote() before naming the run
-    return _on_dask(evaluate_task, [{"section": s, "traffic": t} for s, t in jobs], dask_address)
+    return _on_dask(evaluate_task, [{"section": s, "traffic": t, "group": g} for s, t, g in jobs], dask_address)
 
 
 def _on_dask(the_task: Any, parameters: list[dict[str, Any]], dask_address: str,
@@ -281,13 +309,13 @@ def flow_runner(dask_address: str | None = None, batch_size: int | None = None) 
         return evaluate_jobs(jobs, dask_address, batch_size)
 
     def store_step(db_url: str | None, inputs: StoreInputs, ranking: Sequence[HotspotScore]) -> Any:
-        return store_task(db_url, quoted(inputs), quoted(ranking))
+        return store_task(quoted(db_url), quoted(inputs), quoted(ranking))
 
     def record_step(mapped: MappedNetwork, evaluations: Sequence[Evaluation], inputs: StoreInputs,
                     ranking: Sequence[HotspotScore], outcome: Any, out_dir: str | Path,
                     db_url: str | None) -> RecordingPaths:
         return recordings_task(quoted(mapped), quoted(list(evaluations)), quoted(inputs), quoted(ranking),
-                               quoted(outcome), str(Path(out_dir)), db_url, dask_address)
+                               quoted(outcome), str(Path(out_dir)), quoted(db_url), dask_address)
 
     def report_step(result: NetworkResult) -> Any:
         return artifact_task(quoted(result))
@@ -299,22 +327,79 @@ def _report_total(n: int) -> None:
     _report("total", n)
 
 
+def store_url(db_url: str | None = None, db_url_secret: str | None = None) -> str | None:
+    """The store URL of a flow run from its parameters (see :func:`rank_network`): ``db_url``
+    if given (refused with a password), else the value of the Prefect ``Secret`` block named
+    ``db_url_secret``, else ``None`` (``TRACKDEG_DB_URL`` where the flow runs, else the default).
+
+    Raises
+    ------
+    trackdeg.errors.FlowParameterError
+        ``db_url`` carries a password, both are given, or the block cannot be loaded or holds no URL.
+    """
+    from trackdeg.io.settings import mask_url, url_has_password
+
+    if db_url and db_url_secret:
+        raise FlowParameterError("give the store as db_url or as db_url_secret (a Secret block's name), not both")
+    if db_url:
+        if url_has_password(db_url):
+            raise FlowParameterError(
+                f"db_url {mask_url(db_url)} carries a password, and flow parameters are stored in clear in the "
+                "Prefect database and shown in its UI: save the URL in a Prefect Secret block and pass its name as "
+                "db_url_secret, or set TRACKDEG_DB_URL where the flow runs")
+        return db_url
+    if not db_url_secret:
+        return None
+    from prefect.blocks.system import Secret
+
+    try:
+        block = cast(Secret[str], Secret.load(db_url_secret))  # sync call: the block, not a coroutine
+        value = block.get()
+    except (ValueError, RuntimeError) as err:  # no such block (ValueError), or no API
+        raise FlowParameterError(f"cannot load the Prefect Secret block {db_url_secret!r} holding the store URL: "
+                                 f"{err}") from None
+    if not isinstance(value, str) or not value.strip():
+        raise FlowParameterError(f"the Prefect Secret block {db_url_secret!r} holds no store URL "
+                                 "(a string such as postgresql+psycopg://user:password@host:5432/trackdeg)")
+    return value.strip()
+
+
 @flow(name="rank-network", task_runner=LOCAL_TASK_RUNNER, log_prints=False)
 def rank_network(profile: str, operations: str, db_url: str | None = None, out_dir: str = "out",
                  dask_address: str | None = None, mode: str = "idealised", recordings: bool = True,
-                 label: str | None = None, batch_size: int | None = None) -> NetworkResult:
-    """Rank a network's hotspots: ingest and map, evaluate every section x traffic class,
-    store atomically, write the MCAP/Rerun recordings, publish the ranking artifact
-    (:func:`trackdeg.pipeline.orchestrator.evaluate_network` with :func:`flow_runner`).
+                 label: str | None = None, batch_size: int | None = None,
+                 db_url_secret: str | None = None, threshold: float = DEFAULT_THRESHOLD,
+                 half_window: int = DEFAULT_HALF_WINDOW, merge_gap: int = DEFAULT_MERGE_GAP,
+                 measured_on: str | None = None) -> NetworkResult:
+    """Rank a network's hotspots: check the store and the output folder, ingest and map,
+    evaluate every section x traffic class, store atomically, write the MCAP/Rerun recordings,
+    publish the ranking artifact (:func:`trackdeg.pipeline.orchestrator.evaluate_network` with
+    :func:`flow_runner`).
+
+    The store, and its password: flow parameters are stored in clear in the Prefect database
+    (``flow_run.parameters``) and shown by every Prefect UI, so a password must never be one.
+    Give the store in exactly one of three ways:
+
+    - ``db_url``: a URL **without** a password (a SQLite file, PostgreSQL with trust or
+      ``.pgpass`` authentication); a ``db_url`` with a password is refused
+      (:class:`~trackdeg.errors.FlowParameterError`, before any work);
+    - ``db_url_secret``: the **name** of a Prefect ``Secret`` block
+      (``prefect.blocks.system.Secret``) whose value is the full store URL, password included;
+      the flow loads it when it runs (:func:`store_url`). ``trackdeg deploy`` saves a URL with a
+      password into such a block and passes only its name;
+    - neither: ``TRACKDEG_DB_URL`` of the process that runs the flow (a worker's environment, or
+      ``trackdeg run``'s, which puts a URL with a password there for its in-process flow), else
+      ``sqlite:///trackdeg.db``.
 
     Parameters
     ----------
     profile, operations : str
         Paths of the measurement files (``docs/INPUT.md``).
     db_url : str, optional
-        Store URL; default ``TRACKDEG_DB_URL``, else ``sqlite:///trackdeg.db``.
+        Store URL without a password (see above).
     out_dir : str
-        Folder for ``run-<id>.mcap`` / ``run-<id>.rrd``.
+        Folder for ``run-<id>-<key8>.mcap`` / ``.rrd`` (created if needed; may be its own file
+        system: the files are staged in a hidden folder inside it and renamed into place).
     dask_address : str, optional
         Scheduler address (``tcp://host:8786``): run the solves through prefect-dask's
         ``DaskTaskRunner`` there; default ``TRACKDEG_DASK_ADDRESS``, else the local runner.
@@ -325,12 +410,30 @@ def rank_network(profile: str, operations: str, db_url: str | None = None, out_d
     label : str, optional
         Free text stored with the run.
     batch_size : int, optional
-        Solves per evaluate task: 1 maps one task per section x traffic class; more cuts
-        Prefect's per-task overhead and runs each batch over the local cores (the cache then
-        holds batches). Default: 1 up to AUTO_BATCH_THRESHOLD solves, AUTO_BATCH_SIZE above.
+        Solves per evaluate task (the cache then holds batches): default :func:`auto_batch_size`
+        (on Dask: :func:`trackdeg.pipeline.executors.dask_batch_size`); 1 maps one task per
+        section x traffic class.
+    db_url_secret : str, optional
+        Name of a Prefect ``Secret`` block holding the store URL (see above).
+    threshold, half_window, merge_gap : float, int, int
+        The detection settings with ``mode``
+        (:class:`trackdeg.network.detection.DetectionSettings`), stored with the run.
+    measured_on : str, optional
+        The campaign's measurement date, ``YYYY-MM-DD`` (else the profile's ``measured_on``).
     """
-    from trackdeg.io.settings import get_settings
+    from datetime import date
 
+    from trackdeg.errors import SectionError
+    from trackdeg.io.settings import get_settings
+    from trackdeg.network.detection import DetectionSettings
+
+    try:
+        detection = DetectionSettings(threshold=threshold, half_window=half_window, merge_gap=merge_gap, mode=mode)
+        day = date.fromisoformat(measured_on) if measured_on is not None else None
+    except (SectionError, ValueError, TypeError) as exc:
+        raise FlowParameterError(f"rank-network parameters: {exc}") from None
+    url = store_url(db_url, db_url_secret)
     dask_address = dask_address or get_settings().dask_address
-    return evaluate_network(profile, operations, db_url, out_dir, recordings=recordings, label=label,
-                            on_total=_report_total, runner=flow_runner(dask_address, batch_size), mode=mode)
+    return evaluate_network(profile, operations, url, out_dir, recordings=recordings, label=label,
+                            on_total=_report_total, runner=flow_runner(dask_address, batch_size),
+                            detection=detection, measured_on=day)

@@ -7,6 +7,9 @@
 - :mod:`~trackdeg.pipeline.mapping`: files -> per-track summaries and model sections;
 - :mod:`~trackdeg.pipeline.recording_inputs`: the recordings' records from the pipeline's objects;
 - :mod:`~trackdeg.pipeline.executors`: where work runs (process pools, Dask, worker set-up);
+- :mod:`~trackdeg.pipeline.outdir`: the output folder (checked, recordings staged inside it and
+  published by rename, stale staging folders removed);
+- :mod:`~trackdeg.pipeline.preflight`: the store and the output folder checked before any work;
 - :mod:`~trackdeg.pipeline.sweep`: speed sweeps of one track (the solver-only ``trackdeg sweep``).
 
 Names are loaded on first use, so ``import trackdeg.pipeline.sweep`` (the solver CLI) does not

@@ -157,6 +157,30 @@ def init_worker() -> None:
         pass
 
 
+@contextmanager
+def single_blas_thread() -> Iterator[None]:
+    """One BLAS/OpenMP thread inside the block (``threadpoolctl``), restored after.
+
+    The solver's results must not depend on where they ran: a LAPACK solve over two threads
+    sums in another order than over one, and the error estimate (a difference of two nearly
+    equal energies) carries that rounding to its 12th digit. Every path runs the solves on
+    one thread: the worker processes (:func:`init_worker`), the serial paths and the Dask
+    batches (this block). Without ``threadpoolctl`` (not installed) it does nothing."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - threadpoolctl comes with the service extra
+        yield
+        return
+    with threadpool_limits(1):
+        yield
+
+
+def single_threaded(func: Callable[[T], R], item: T) -> R:
+    """``func(item)`` inside :func:`single_blas_thread` (a picklable wrapper for Dask)."""
+    with single_blas_thread():
+        return func(item)
+
+
 def apply_all(func: Callable[[T], R], items: Sequence[T]) -> list[R]:
     """``[func(x) for x in items]`` (one chunk or batch of work, in a worker)."""
     return [func(x) for x in items]
@@ -176,10 +200,11 @@ def parallel_map(func: Callable[[T], R], items: Sequence[T], jobs: int = 1,
     items = list(items)
     if jobs <= 1 or len(items) <= 1:
         out = []
-        for x in items:
-            out.append(func(x))
-            if progress:
-                progress(1)
+        with single_blas_thread():
+            for x in items:
+                out.append(func(x))
+                if progress:
+                    progress(1)
         return out
     jobs = min(jobs, len(items))
     n_chunks = min(len(items), jobs * 4)
@@ -248,7 +273,8 @@ def pool_map(func: Callable[[T], R], items: Sequence[T], n_jobs: int = 1) -> lis
     (serially in this process for ``n_jobs`` <= 1 or a single item)."""
     items = list(items)
     if n_jobs <= 1 or len(items) <= 1:
-        return [func(x) for x in items]
+        with single_blas_thread():
+            return [func(x) for x in items]
     chunk = max(1, len(items) // (4 * n_jobs))
     return list(local_pool(n_jobs).map(func, items, chunksize=chunk))
 
@@ -333,6 +359,14 @@ def dask_batch_size(n_jobs: int, n_workers: int) -> int:
     return max(DASK_BATCH_SIZE, min(DASK_MAX_BATCH_SIZE, per_task))
 
 
+def dask_threads(address: Any) -> int:
+    """Worker threads of the Dask cluster at ``address`` (an address or a ``distributed.Client``),
+    waiting for at least one worker (a cluster still starting up: sized for what is there)."""
+    with dask_client(address) as client:
+        client.wait_for_workers(1)
+        return int(sum(client.nthreads().values()))
+
+
 def dask_map_batches(batch_func: Callable[[list[T]], list[R]], items: Sequence[T], address: Any, *,
                      progress: Callable[[int], None] | None = None,
                      batch_size: int | None = None) -> list[R]:
@@ -353,7 +387,9 @@ def dask_map_batches(batch_func: Callable[[list[T]], list[R]], items: Sequence[T
             client.wait_for_workers(1)  # a cluster still starting up: size the batches for what is there
             batch_size = dask_batch_size(len(items), sum(client.nthreads().values()))
         batches = [items[i:i + batch_size] for i in range(0, len(items), batch_size)]
-        futures = client.map(batch_func, batches, pure=False)
+        name = getattr(batch_func, "__name__", "batch")  # the tasks keep batch_func's name
+        futures = client.map(functools.partial(single_threaded, batch_func), batches,
+                             key=[f"{name}-{uuid.uuid4().hex}" for _ in batches])
         try:
             index = {f.key: i for i, f in enumerate(futures)}
             out: list[list[R] | None] = [None] * len(futures)

@@ -28,6 +28,7 @@ from trackdeg.network.sections import (
     TrackSummary,
     analyse_track,
     build_sections,
+    check_section_keys,
     track_directions,
 )
 from trackdeg.network.types import TrackOperations, TrackProfile
@@ -137,5 +138,6 @@ def map_network(
         sections.extend(builder.sections(analysis, ops))
     if not (ops_log.ok and prof_log.ok):
         raise InputError.from_logs(ops_log, prof_log)
+    check_section_keys(sections)  # before anything is solved
     return NetworkMap(summaries, sections, operations, [*ops_log.warnings, *prof_log.warnings],
                       int(meta.get("n_rows", 0)))

@@ -1,6 +1,7 @@
 """The one orchestrator of a network run: :func:`evaluate_network`.
 
-It sequences the steps of :mod:`trackdeg.pipeline.steps` — map, solve, store, record — and
+It sequences the steps of :mod:`trackdeg.pipeline.steps` — check the targets, map, solve,
+store, record — and
 builds the timings and the :class:`~trackdeg.pipeline.results.NetworkResult`; nothing else in
 the package does. *How* each step runs is a :class:`Runner`: small frozen bundle of callables,
 one per step. :func:`local_runner` (the default) calls the step functions directly, with the
@@ -20,13 +21,15 @@ import functools
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from datetime import UTC, datetime
+from datetime import UTC, date, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
+from trackdeg.network.detection import DetectionSettings
 from trackdeg.network.evaluation import Evaluation
 from trackdeg.network.ranking import HotspotScore
-from trackdeg.pipeline import executors, steps
+from trackdeg.pipeline import executors, preflight, steps
+from trackdeg.pipeline.campaign import campaign_date
 from trackdeg.pipeline.results import Job, MappedNetwork, NetworkResult, RecordingPaths, StoreInputs
 
 if TYPE_CHECKING:
@@ -109,8 +112,14 @@ def evaluate_network(profile: str | Path, operations: str | Path, db_url: str | 
                      out_dir: str | Path = "out", *, jobs: int = 1, dask_address: str | Any | None = None,
                      recordings: bool = True, progress: Callable[[int], None] | None = None,
                      on_total: Callable[[int], None] | None = None, label: str | None = None,
-                     runner: Runner | None = None, **mapping: Any) -> NetworkResult:
-    """One network run: map, solve, store, record (and report), timed step by step.
+                     runner: Runner | None = None, measured_on: date | None = None,
+                     detection: DetectionSettings | None = None, **mapping: Any) -> NetworkResult:
+    """One network run: check the store and the output folder, map, solve, store, record (and
+    report), timed step by step.
+
+    The store and (with ``recordings``) ``out_dir`` are checked first
+    (:func:`trackdeg.pipeline.preflight.check_run_targets`): an unreachable or read-only store,
+    an output folder that is a file or not writable fail before the files are read.
 
     Parameters
     ----------
@@ -119,7 +128,8 @@ def evaluate_network(profile: str | Path, operations: str | Path, db_url: str | 
     db_url : str, optional
         Store URL; default :func:`trackdeg.io.settings.resolve_db_url`.
     out_dir : path
-        Folder for ``run-<id>.mcap`` / ``.rrd``.
+        Folder for ``run-<id>-<key8>.mcap`` / ``.rrd`` (created if needed; may be its own
+        file system: the recordings are staged inside it).
     jobs : int
         Local solver processes (of the default runner).
     dask_address : str or distributed.Client, optional
@@ -136,6 +146,12 @@ def evaluate_network(profile: str | Path, operations: str | Path, db_url: str | 
     runner : Runner, optional
         How the steps run; default :func:`local_runner` of ``jobs``, ``dask_address`` and
         ``progress`` (which a given runner ignores).
+    measured_on : date, optional
+        The campaign's measurement date (else the profile's ``measured_on`` column; both given
+        and different: :class:`~trackdeg.errors.InputError` before any solve).
+    detection : DetectionSettings, optional
+        The detection settings (threshold, half window, merge gap, mode); they may not also be
+        given in ``mapping``.
     **mapping
         ``mode``, ``half_window``, ``threshold``, ``merge_gap``, ``n1``, ``n3`` of
         :func:`trackdeg.pipeline.steps.load_and_map` (anything else is a TypeError there).
@@ -143,13 +159,29 @@ def evaluate_network(profile: str | Path, operations: str | Path, db_url: str | 
     Returns
     -------
     NetworkResult
-        Timings [s]: ``map_s``, ``profiles_s``, ``solve_s``, ``store_s``, ``recordings_s``, ``total_s``.
+        Timings [s]: ``check_s`` (the targets' checks), ``map_s``, ``profiles_s``, ``solve_s``,
+        ``store_s``, ``recordings_s``, ``total_s``.
+
+    Raises
+    ------
+    trackdeg.errors.StoreError, trackdeg.errors.OutputDirError
+        From the checks, before any work.
+    trackdeg.errors.InputError
+        For bad files, before any solve; nothing is written.
     """
-    if runner is None:
-        runner = local_runner(jobs=jobs, dask_address=dask_address, progress=progress)
     started = datetime.now(UTC)
     t0 = time.perf_counter()
+    preflight.check_run_targets(db_url, out_dir if recordings else None)
+    check_s = time.perf_counter() - t0
+    if runner is None:
+        runner = local_runner(jobs=jobs, dask_address=dask_address, progress=progress)
+    if detection is not None:
+        both = sorted(set(mapping) & set(detection.as_mapping()))
+        if both:
+            raise TypeError(f"evaluate_network: {', '.join(both)} given both in detection and as keywords")
+        mapping = {**detection.as_mapping(), **mapping}
     mapped = runner.map(profile, operations, mapping)
+    measured_on = campaign_date(mapped, measured_on)  # a contradiction fails before the solves
     work = steps.evaluation_jobs(mapped)
     if on_total:
         on_total(len(work))
@@ -157,8 +189,9 @@ def evaluate_network(profile: str | Path, operations: str | Path, db_url: str | 
     evaluations = runner.solve(work)
     runner.release()
     t2 = time.perf_counter()
-    timings = {**mapped.timings, "solve_s": t2 - t1}
-    inputs = steps.assemble_store_inputs(mapped, evaluations, started_at=started, timings=timings, label=label)
+    timings = {"check_s": check_s, **mapped.timings, "solve_s": t2 - t1}
+    inputs = steps.assemble_store_inputs(mapped, evaluations, started_at=started, timings=timings, label=label,
+                                         measured_on=measured_on)
     ranking = steps.rank_run(inputs)
     outcome = runner.store(db_url, inputs, ranking)
     t3 = time.perf_counter()

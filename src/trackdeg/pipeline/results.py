@@ -16,15 +16,18 @@ from typing import TYPE_CHECKING, Any
 
 from trackdeg.core.params import NOMINAL_SLEEPER_SPACING
 from trackdeg.network.evaluation import Evaluation
+from trackdeg.network.harmonic_groups import GroupHarmonics, HarmonicsGroupKey
 from trackdeg.network.sections import Section
 from trackdeg.network.types import TrafficClass
 from trackdeg.pipeline.mapping import NetworkMap
 
 if TYPE_CHECKING:
+    from trackdeg.io.profile_extras import ProfileExtras
     from trackdeg.store import HotspotInput, RunInput, TrackSummaryInput
 
-#: One unit of solver work: a section under one traffic class of its track.
-Job = tuple[Section, TrafficClass]
+#: One unit of solver work: a section under one traffic class of its track, with the sleeper
+#: harmonics of its group (:func:`trackdeg.pipeline.harmonics.calibrate_harmonics`; None: automatic).
+Job = tuple[Section, TrafficClass, GroupHarmonics | None]
 
 #: Hotspots shown in the console, the Prefect artifact and the recordings' run summary.
 TOP_N = 10
@@ -79,8 +82,17 @@ class MappedNetwork:
     parameters : dict
         The mapping parameters that change the result (part of the run key).
     timings : dict
-        ``map_s`` (validation, ingest and sections) and ``profiles_s`` (the stored profiles,
-        built during the mapping pass) [s].
+        ``map_s`` (validation, ingest and sections), ``profiles_s`` (the stored profiles,
+        built during the mapping pass) and ``harmonics_s`` (the groups' harmonic counts) [s].
+    harmonics : dict
+        Group key (:func:`trackdeg.network.harmonic_groups.harmonics_group_key`) ->
+        :class:`~trackdeg.network.harmonic_groups.GroupHarmonics`, calibrated on the group's
+        most severe section (:func:`trackdeg.pipeline.harmonics.calibrate_harmonics`); a group
+        missing here is solved with automatic harmonics.
+    input_files : dict
+        The files' names, ``{"profile": ..., "operations": ...}``.
+    extras : trackdeg.io.profile_extras.ProfileExtras or None
+        The profile's measurement date and sleeper coordinates, where it gives them.
     """
 
     network: NetworkMap
@@ -88,6 +100,9 @@ class MappedNetwork:
     input_hashes: dict[str, str]
     parameters: dict[str, Any]
     timings: dict[str, float] = field(default_factory=dict)
+    harmonics: dict[HarmonicsGroupKey, GroupHarmonics] = field(default_factory=dict)
+    input_files: dict[str, str] = field(default_factory=dict)
+    extras: ProfileExtras | None = None
 
     @property
     def sections(self) -> list[Section]:
@@ -136,7 +151,8 @@ class NetworkResult:
         The top hotspots (store ranking columns: rank, hotspot, line_id, track, score_J_per_year, ...).
     recordings : RecordingPaths or None
     timings : dict
-        Seconds per step: ``map_s``, ``profiles_s``, ``solve_s``, ``store_s``, ``recordings_s``, ``total_s``.
+        Seconds per step: ``check_s`` (store and output folder checks), ``map_s``, ``profiles_s``,
+        ``solve_s``, ``store_s``, ``recordings_s``, ``total_s``.
     line_summary : list of dict
         Per line: tracks, length, hotspots, summed score [J/yr].
     """

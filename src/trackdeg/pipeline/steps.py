@@ -23,12 +23,15 @@ downstream wake, see :mod:`trackdeg.network.sections`); every other class of the
 evaluated on the same section at its own speed and wheel. The period is therefore at least as
 long as the slower classes need, which only costs solve time.
 
-Failure rules: the store is written in one transaction (:func:`trackdeg.store.write_run`),
-and recordings are written into a temporary folder next to ``out_dir`` and moved in only
-after the store write succeeded, so a run that fails before or in the store write leaves both
-as they were. The recordings need the store's run and hotspot ids, so they come after it: if
-writing them fails, the (complete, correct) run stays stored and ``out_dir`` is untouched; a
-re-run finds the run by its key (``created=False``) and writes the recordings.
+Failure rules: the store and the output folder are checked before any work
+(:mod:`trackdeg.pipeline.preflight`); the store is written in one transaction
+(:func:`trackdeg.store.write_run`), and recordings are written into a hidden staging folder
+*inside* ``out_dir`` (so publishing them is a rename on one file system, whatever ``out_dir``
+is mounted on: :mod:`trackdeg.pipeline.outdir`) only after the store write succeeded, so a run
+that fails before or in the store write leaves both as they were. The recordings need the
+store's run and hotspot ids, so they come after it: if writing them fails, the (complete,
+correct) run stays stored and ``out_dir`` holds no partial file; a re-run finds the run by its
+key (``created=False``), writes the recordings and removes the staging folders of dead runs.
 
 Units: SI inside (m, m/s, N, J); the store's and recordings' field names carry their units
 (km/h, kN, MN/m), converted with the factors of :mod:`trackdeg.units` where it happens.
@@ -36,27 +39,35 @@ Units: SI inside (m, m/s, N, J); the store's and recordings' field names carry t
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import hashlib
+import inspect
 import math
 import shutil
-import tempfile
 import time
 import warnings
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import replace
-from datetime import UTC, datetime
+from datetime import UTC, date, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from trackdeg.core import SOLVER_VERSION, SolverSettings, solve
-from trackdeg.core.calibration import lengthened
-from trackdeg.core.params import NOMINAL_SLEEPER_SPACING, Track
+from trackdeg.core import SOLVER_VERSION, SolverSettings
+from trackdeg.core.params import NOMINAL_SLEEPER_SPACING
 from trackdeg.errors import ConvergenceWarning
 from trackdeg.io.recordings.records import MAX_PROFILE_POINTS, decimate_indices
 from trackdeg.network.evaluation import Evaluation
-from trackdeg.network.lengths import LengthsKey, network_lengths_key, network_section_lengths, prime_network_lengths
+from trackdeg.network.harmonic_groups import (
+    GroupHarmonics,
+    checked_solve,
+    harmonics_group_key,
+    lengthened_section,
+    solve_section,
+)
+from trackdeg.network.lengths import LengthsKey, network_lengths_key, prime_network_lengths
 from trackdeg.network.ranking import HotspotScore
 from trackdeg.network.sections import (
     DEFAULT_HALF_WINDOW,
@@ -66,7 +77,8 @@ from trackdeg.network.sections import (
     TrackAnalysis,
 )
 from trackdeg.network.types import TrackOperations, TrackProfile, TrafficClass
-from trackdeg.pipeline import executors
+from trackdeg.pipeline import executors, outdir
+from trackdeg.pipeline.harmonics import PIPELINE_SOLVER_SETTINGS, calibrate_harmonics, pair_jobs
 from trackdeg.pipeline.mapping import SectionBuilder, map_network
 from trackdeg.pipeline.recording_inputs import run_records
 from trackdeg.pipeline.results import TOP_N, Job, MappedNetwork, RecordingPaths, StoreInputs, TrackProfileData
@@ -75,9 +87,6 @@ from trackdeg.units import KMH_PER_M_PER_S, M_PER_KM, N_PER_KN, N_PER_M_PER_MN_P
 if TYPE_CHECKING:
     from trackdeg.store import RunOutcome
 
-#: The pipeline's solver settings: one sleeper harmonic, validated within 0.5 % of nh = 8 on
-#: the indicators at ~20 ms per solve (``validation/``); histories on, for the recordings.
-PIPELINE_SOLVER_SETTINGS = SolverSettings(harmonics=1)
 
 #: Placeholder (N1, N3) of the throw-away sections of :func:`load_and_map`'s key-collecting pass.
 _PLACEHOLDER_LENGTHS = (2, 3)
@@ -178,13 +187,20 @@ def load_and_map(profile_path: str | Path, operations_path: str | Path, *, mode:
                               threshold=threshold, merge_gap=merge_gap, n1=n1, n3=n3, on_track=keep_profile)
     t2 = time.perf_counter()
     t1 = t2 - profile_s[0]
+    harmonics = calibrate_harmonics(pair_jobs(network.sections, network.operations), mapper)
+    t3 = time.perf_counter()
     parameters = {"mode": mode, "half_window": half_window, "threshold": threshold,
                   "merge_gap": merge_gap, "n1": n1, "n3": n3,
-                  "harmonics": PIPELINE_SOLVER_SETTINGS.harmonics,
+                  "harmonics": PIPELINE_SOLVER_SETTINGS.harmonics, "harmonics_policy": "group-checked",
                   "tolerance": PIPELINE_SOLVER_SETTINGS.tolerance}
     hashes = {"profile": file_sha256(profile_path), "operations": file_sha256(operations_path)}
+    from trackdeg.io.profile_extras import read_profile_extras
+
+    extras = read_profile_extras(profile_path)  # measured_on, coordinates (InputError before any solve)
     return MappedNetwork(network, profiles, hashes, parameters,
-                         {"map_s": t1 - t0, "profiles_s": t2 - t1})
+                         {"map_s": t1 - t0, "profiles_s": t2 - t1, "harmonics_s": t3 - t2}, harmonics,
+                         input_files={"profile": Path(profile_path).name, "operations": Path(operations_path).name},
+                         extras=extras)
 
 
 # --------------------------------------------------------------------------------------
@@ -209,52 +225,30 @@ def section_positions(section: Section) -> tuple[np.ndarray, np.ndarray]:
     return sleepers.astype(np.int64), np.array([round(float(c), 6) for c in chainage])
 
 
-def lengthened_section(section: Section, traffic: TrafficClass) -> Section | None:
-    """An ``idealised`` section whose period is too short (§3.2) under ``traffic``, with N1/N3
-    chosen again for that class (:func:`trackdeg.network.lengths.network_section_lengths`; if the
-    calibration agrees with the old ones, both grow by the §3.2 step,
-    :func:`trackdeg.core.calibration.lengthened`) by adding nominal supports at both ends;
-    None for ``measured`` sections (their ends are measured, not nominal, supports)."""
-    t = section.track
-    if section.mode != "idealised" or not t.degraded or t.reference.ballast_stiffness <= 0:
-        return None
-    ref = t.reference
-    ratios = [t.supports[i].ballast_stiffness / ref.ballast_stiffness for i in t.degraded]
-    n1, n3 = network_section_lengths(t.rail, ref, ratios, traffic.wheel, traffic.speed,
-                                     sleeper_spacing=t.sleeper_spacing)
-    n1, n3 = max(n1, section.n1), max(n3, section.n3)
-    if (n1, n3) == (section.n1, section.n3):
-        n1, n3 = lengthened(n1, n3)
-    supports = (ref,) * (n1 - section.n1) + t.supports + (ref,) * (n3 - section.n3)
-    track = Track(t.rail, t.sleeper_spacing, supports, ref, tuple(i + n1 - section.n1 for i in t.degraded))
-    return replace(section, n1=n1, n3=n3, track=track)
-
-
 def evaluate_section(section: Section, traffic: TrafficClass,
-                     settings: SolverSettings = PIPELINE_SOLVER_SETTINGS) -> Evaluation:
+                     settings: SolverSettings = PIPELINE_SOLVER_SETTINGS,
+                     group: GroupHarmonics | None = None) -> Evaluation:
     """Step 2, the unit of work: solve one section under one traffic class.
 
     Pure: the inputs are frozen dataclasses, the output is picklable and depends on nothing
-    but the inputs (and :data:`trackdeg.core.SOLVER_VERSION`). A period too short for this
-    class (its §3.2 end deviation above the tolerance) is solved once more on
-    :func:`lengthened_section`. The indicators are those of the solver's result (§3.3 in [1];
-    DD_i = E_{i+1} - E_i, Eq. (45), is :attr:`Evaluation.dd_J`); the histories are those of
-    the softest degraded support. Single-threaded BLAS is the caller's business
-    (``OPENBLAS_NUM_THREADS=1``, :func:`trackdeg.pipeline.executors.init_worker`).
+    but the inputs (and :data:`trackdeg.core.SOLVER_VERSION`). With ``group`` (the group's
+    harmonics of :func:`calibrate_harmonics`) the section is solved at the group's nh with its
+    pair estimate, checked, and refined with automatic harmonics where the check fails;
+    without it, with automatic harmonics (:func:`trackdeg.network.harmonic_groups.checked_solve`).
+    A period too short for this class (its §3.2 end deviation above the tolerance) is solved
+    once more on :func:`lengthened_section`. The indicators are those of the solver's result
+    (§3.3 in [1]; DD_i = E_{i+1} - E_i, Eq. (45), is :attr:`Evaluation.dd_J`); the histories
+    are those of the softest degraded support; ``error_estimate`` is the result's total
+    (quadrature + truncation + period [-]) and ``sleeper_harmonics`` its nh. Single-threaded
+    BLAS is the caller's business (``OPENBLAS_NUM_THREADS=1``,
+    :func:`trackdeg.pipeline.executors.init_worker`).
     """
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         # the evaluation carries converged/error_estimate into the store; no warning per solve
         warnings.simplefilter("ignore", ConvergenceWarning)
-        result = solve(section.track, traffic.wheel, traffic.speed, settings)
-        end_dev = result.settings.get("end_deviation")
-        if end_dev is not None and end_dev > settings.tolerance:
-            # lengths chosen for the fastest class can be short for another class (the wake is
-            # longest near the wheel/track resonance, not always at the top speed)
-            longer = lengthened_section(section, traffic)
-            if longer is not None:
-                section = longer
-                result = solve(section.track, traffic.wheel, traffic.speed, settings)
+        solved = checked_solve(section, traffic, settings, group)
+    section, result = solved.section, solved.result
     elapsed = time.perf_counter() - t0
     sleepers, chainage = section_positions(section)
     degraded = section.track.degraded
@@ -283,12 +277,14 @@ def evaluate_section(section: Section, traffic: TrafficClass,
         rail_displacement_m=np.asarray(result.rail_displacement)[j],
         sleeper_displacement_m=np.asarray(result.sleeper_displacement)[j],
         degraded_index=int(j), solve_s=elapsed,
+        sleeper_harmonics=int(result.settings["sleeper_harmonics"]),
     )
 
 
 def evaluate_job(job: Job) -> Evaluation:
-    """:func:`evaluate_section` of one ``(section, traffic)`` job (what the executors map)."""
-    return evaluate_section(job[0], job[1])
+    """:func:`evaluate_section` of one ``(section, traffic, group harmonics)`` job (what the
+    executors map)."""
+    return evaluate_section(job[0], job[1], group=job[2])
 
 
 def solve_jobs(batch: list[Job]) -> list[Evaluation]:
@@ -297,28 +293,79 @@ def solve_jobs(batch: list[Job]) -> list[Evaluation]:
 
 
 def evaluation_jobs(mapped: MappedNetwork) -> list[Job]:
-    """Every (section, traffic class) pair of the network: each section under every class
-    that runs on its track, in section order then the operations file's class order."""
-    jobs: list[Job] = []
-    for section in mapped.sections:
-        ops = mapped.network.operations.get((section.hotspot.line_id, section.hotspot.track))
-        for traffic in ops.traffic if ops is not None else ():
-            jobs.append((section, traffic))
-    return jobs
+    """Every (section, traffic class, group harmonics) job of the network: each section under
+    every class that runs on its track (:func:`pair_jobs`), with its group's harmonics from the
+    map step (:attr:`MappedNetwork.harmonics`; None, i.e. automatic, for a group it lacks)."""
+    return [(s, t, mapped.harmonics.get(harmonics_group_key(s, t)))
+            for s, t in pair_jobs(mapped.sections, mapped.network.operations)]
+
+
+def canonical(value: Any) -> str:
+    """An exact, process-independent text of ``value`` for hashing: a dataclass as its type
+    name and *every* field (so a field added later enters the key by itself), floats as
+    ``float.hex`` (exact, also -0.0 and nan), numpy arrays as dtype, shape and the SHA-256 of
+    their bytes, tuples/lists/dicts element by element; str, int, bool and None by ``repr``.
+
+    Raises
+    ------
+    TypeError
+        For any other type: a cache key must not silently leave out what it cannot render.
+    """
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        inner = ",".join(f"{f.name}={canonical(getattr(value, f.name))}" for f in dataclasses.fields(value))
+        return f"{type(value).__qualname__}({inner})"
+    if isinstance(value, bool | None | str) or (isinstance(value, int) and not isinstance(value, np.integer)):
+        return repr(value)
+    if isinstance(value, float | np.floating):
+        return float(value).hex()
+    if isinstance(value, np.integer):
+        return repr(int(value))
+    if isinstance(value, np.ndarray):
+        data = np.ascontiguousarray(value)
+        return f"ndarray[{data.dtype.str}{data.shape}:{hashlib.sha256(data.tobytes()).hexdigest()}]"
+    if isinstance(value, tuple | list):
+        return "[" + ",".join(canonical(v) for v in value) + "]"
+    if isinstance(value, dict):
+        items = sorted(value.items(), key=lambda kv: repr(kv[0]))
+        return "{" + ",".join(f"{canonical(k)}:{canonical(v)}" for k, v in items) + "}"
+    raise TypeError(f"no canonical form for {type(value).__name__} in a cache key")
+
+
+@functools.cache
+def evaluation_code_digest() -> str:
+    """SHA-256 of the source of the code between a section and its stored evaluation
+    (:func:`evaluate_section`, the check and refinement of
+    :func:`~trackdeg.network.harmonic_groups.checked_solve` and :func:`~trackdeg.network.harmonic_groups.
+    solve_section`, :func:`lengthened_section`, :func:`section_positions`,
+    :class:`~trackdeg.network.evaluation.Evaluation`), so an edit of it invalidates the cache
+    even where :data:`trackdeg.core.SOLVER_VERSION` stays (``"no-source"`` where the source is
+    not installed)."""
+    try:
+        text = "".join(inspect.getsource(obj) for obj in (evaluate_section, checked_solve, solve_section,
+                                                          lengthened_section, section_positions, Evaluation))
+    except (OSError, TypeError):
+        return "no-source"
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
 def evaluation_cache_key(section: Section, traffic: TrafficClass,
-                         settings: SolverSettings = PIPELINE_SOLVER_SETTINGS) -> str:
-    """SHA-256 (hex) of everything a solve's result depends on: the section's key and model
-    content (rail, spacing, every support, degraded indices), the traffic class, the solver
-    version and settings. Dataclass ``repr`` of floats round-trips exactly, so equal content
-    gives an equal key in any process."""
+                         settings: SolverSettings = PIPELINE_SOLVER_SETTINGS,
+                         group: GroupHarmonics | None = None) -> str:
+    """SHA-256 (hex) of everything that reaches the stored evaluation of ``section`` under
+    ``traffic``: the whole section (:func:`canonical`: its hotspot with line, track, sleeper
+    numbers, chainages, r and stiffness; direction, mode, N1/N3 and the model track with rail,
+    spacing, every support and the degraded indices), the whole traffic class, the solver
+    version and settings, the group harmonics of the job (nh and truncation estimate; None:
+    automatic), and the evaluation code (:func:`evaluation_code_digest`). A cached
+    result therefore equals a fresh solve's; a re-surveyed line (new chainages, new sleeper
+    numbers) is solved again."""
     payload = "\n".join([
-        section.key,
-        repr(section.track),
-        repr(traffic),
+        f"section={canonical(section)}",
+        f"traffic={canonical(traffic)}",
         f"solver={SOLVER_VERSION}",
-        repr(settings),
+        f"settings={canonical(settings)}",
+        f"harmonics={canonical(group)}",
+        f"code={evaluation_code_digest()}",
     ])
     return hashlib.sha256(payload.encode("utf-8")).hexdigest()
 
@@ -346,32 +393,50 @@ def solve_batch(jobs: Sequence[Job], n_jobs: int = 1) -> list[Evaluation]:
 # --------------------------------------------------------------------------------------
 def assemble_store_inputs(mapped: MappedNetwork, evaluations: Iterable[Evaluation], *,
                           started_at: datetime | None = None, timings: dict[str, float] | None = None,
-                          label: str | None = None) -> StoreInputs:
+                          label: str | None = None, measured_on: date | None = None) -> StoreInputs:
     """Step 3: the store's :class:`~trackdeg.store.RunInput`, track and hotspot inputs, and the
-    evaluations. The run key depends on the files' hashes, the parameters and the solver version."""
+    evaluations. The run key depends on the files' hashes, the parameters, the solver version
+    and the campaign date (:func:`trackdeg.pipeline.campaign.campaign_date` of ``measured_on``).
+    Each hotspot section carries its end chainage, its length
+    (:func:`trackdeg.network.physical.hotspot_length_m` at the track's design sleeper spacing)
+    and, where the profile gives them, the coordinates of its sleepers."""
+    from trackdeg.network.physical import hotspot_length_m
+    from trackdeg.pipeline.campaign import campaign_date
     from trackdeg.store import HotspotInput, RunInput, TrackSummaryInput
 
+    detection: dict[str, Any] = {k: mapped.parameters[k] for k in ("threshold", "half_window", "merge_gap", "mode")
+                                 if k in mapped.parameters}
     run = RunInput(input_hashes=mapped.input_hashes, parameters=mapped.parameters,
                    solver_version=SOLVER_VERSION, started_at=started_at,
-                   finished_at=datetime.now(UTC), timings=timings or {}, label=label)
+                   finished_at=datetime.now(UTC), timings=timings or {}, label=label,
+                   measured_on=campaign_date(mapped, measured_on), input_files=mapped.input_files,
+                   detection=detection)
+    where = mapped.extras.coordinates if mapped.extras is not None else {}
     tracks = []
     for summary in mapped.network.summaries:
         d = summary.to_dict()
         prof = mapped.profiles.get((summary.line_id, summary.track))
+        lonlat = where.get((summary.line_id, summary.track))
+        points = lonlat.at(np.asarray(prof.sleeper, dtype=np.int64)) if lonlat is not None and prof else None
         tracks.append(TrackSummaryInput(
             line_id=d["line_id"], track=d["track"], length_m=d["length_m"], n_sleepers=d["n_sleepers"],
             stiffness_mean_MN_per_m=d["stiffness_mean_MN_per_m"], stiffness_cov=d["stiffness_cov"],
             share_degraded=d["share_degraded"],
             profile_chainage_m=prof.chainage_m if prof else (),
-            profile_stiffness_MN_per_m=prof.stiffness_MN_per_m if prof else ()))
+            profile_stiffness_MN_per_m=prof.stiffness_MN_per_m if prof else (),
+            profile_coordinates=points or ()))
     hotspots = []
     for s in mapped.sections:
         h = s.hotspot
+        lonlat = where.get((h.line_id, h.track))
         hotspots.append(HotspotInput(
             key=s.key, line_id=h.line_id, track=h.track, first_sleeper=h.first_sleeper,
             last_sleeper=h.last_sleeper, chainage_m=h.chainage, n1=s.n1, n2=h.n_degraded, n3=s.n3,
             r_values=h.r, baseline_stiffness_MN_per_m=h.baseline / N_PER_M_PER_MN_PER_M,  # N/m -> MN/m
-            direction=s.direction))  # type: ignore[arg-type]
+            direction=s.direction,  # type: ignore[arg-type]
+            chainage_end_m=h.chainage_end,
+            length_m=hotspot_length_m(h.chainage, h.chainage_end, s.track.sleeper_spacing),
+            coordinates=(lonlat.of(h.first_sleeper, h.last_sleeper) if lonlat is not None else None) or ()))
     return StoreInputs(run, tracks, hotspots, list(evaluations))
 
 
@@ -395,7 +460,8 @@ def write_store(url: str | None, inputs: StoreInputs, ranking: Sequence[HotspotS
 
 
 def top_hotspots(inputs: StoreInputs, ranking: Sequence[HotspotScore], top: int = TOP_N) -> list[dict[str, Any]]:
-    """The ``top`` first hotspots of ``ranking`` (:func:`rank_run`) as result rows."""
+    """The ``top`` first (physical) hotspots of ``ranking`` (:func:`rank_run`) as result rows;
+    ``direction`` is the worst direction's, ``direction_count`` how many were evaluated."""
     by_key = {h.key: h for h in inputs.hotspots}
     rows = []
     for s in list(ranking)[:top]:
@@ -404,7 +470,8 @@ def top_hotspots(inputs: StoreInputs, ranking: Sequence[HotspotScore], top: int 
                      "direction": h.direction, "chainage_m": h.chainage_m, "first_sleeper": h.first_sleeper,
                      "last_sleeper": h.last_sleeper, "n_degraded": h.n2, "min_r": h.min_r,
                      "worst_traffic": s.worst_traffic, "worst_mdd_J": s.worst_mdd_J,
-                     "score_J_per_year": s.score_J_per_year})
+                     "score_J_per_year": s.score_J_per_year, "direction_count": s.direction_count,
+                     "chainage_end_m": h.chainage_end_m, "length_m": h.length_m})
     return rows
 
 
@@ -429,10 +496,9 @@ def line_summary(inputs: StoreInputs, ranking: Sequence[HotspotScore]) -> list[d
 def store_hotspot_ids(url: str | None, run_id: int) -> dict[str, int]:
     """Hotspot key -> the store's hotspot id, for run ``run_id`` (names the recordings' channels)."""
     from trackdeg.io.settings import resolve_db_url
-    from trackdeg.store import hotspots
+    from trackdeg.store.read import section_ids
 
-    frame = hotspots(resolve_db_url(url), run=run_id)
-    return {str(k): int(i) for k, i in zip(frame["hotspot_key"], frame["hotspot_id"], strict=True)}
+    return section_ids(resolve_db_url(url), run_id)  # every section: the ranking holds one per physical hotspot
 
 
 def mcap_bytes(*records: Any) -> bytes:
@@ -446,9 +512,10 @@ def mcap_bytes(*records: Any) -> bytes:
 def build_recordings(mapped: MappedNetwork, evaluations: Sequence[Evaluation], inputs: StoreInputs,
                      ranking: Sequence[HotspotScore], run_id: int, run_key: str, staging_dir: str | Path,
                      hotspot_ids: dict[str, int], *, dask_address: str | Any | None = None) -> RecordingPaths:
-    """Write ``run-<id>.mcap`` and ``run-<id>.rrd`` (:mod:`trackdeg.io.recordings`) into
-    ``staging_dir`` (a temporary folder; :func:`publish_recordings` moves them to the output
-    folder). ``hotspot_ids``: key -> store id (:func:`store_hotspot_ids`), so the channels
+    """Write ``run-<id>-<key8>.mcap`` and ``.rrd`` (:mod:`trackdeg.io.recordings`,
+    :func:`trackdeg.io.recordings.recording_paths` of ``run_id`` and ``run_key``) into
+    ``staging_dir`` (a staging folder inside the output folder; :func:`publish_recordings`
+    moves them into the output folder). ``hotspot_ids``: key -> store id (:func:`store_hotspot_ids`), so the channels
     ``/hotspot/<id>/...`` carry the store's ids; ``ranking``: the run's (:func:`rank_run`).
 
     With ``dask_address`` (an address or a ``distributed.Client``), the MCAP file is written on
@@ -460,7 +527,7 @@ def build_recordings(mapped: MappedNetwork, evaluations: Sequence[Evaluation], i
 
     summary, tracks, records = run_records(mapped, evaluations, inputs, ranking, run_id=run_id, run_key=run_key,
                                            hotspot_ids=hotspot_ids)
-    mcap, rrd = rec.recording_paths(staging_dir, run_id)
+    mcap, rrd = rec.recording_paths(staging_dir, run_id, run_key)
     if dask_address is None:
         rec.write_mcap(mcap, summary, tracks, records, hotspot_ids)
         rec.write_rrd(rrd, summary, tracks, records, hotspot_ids)
@@ -478,39 +545,33 @@ def build_recordings(mapped: MappedNetwork, evaluations: Sequence[Evaluation], i
     return RecordingPaths(mcap, rrd)
 
 
-def staging_dir_for(out_dir: str | Path) -> Path:
-    """A new, empty temporary folder beside ``out_dir`` (same file system, so moving is a
-    rename); ``out_dir`` itself is not created or touched."""
-    out = Path(out_dir).resolve()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    return Path(tempfile.mkdtemp(prefix=f".{out.name}.staging-", dir=out.parent))
+def staging_dir_for(out_dir: str | Path, run_key: str) -> Path:
+    """A new, empty staging folder *inside* ``out_dir`` (created if needed; same file system,
+    so publishing is a rename), after removing the staging folders of dead runs there
+    (:func:`trackdeg.pipeline.outdir.make_staging_dir`)."""
+    return outdir.make_staging_dir(out_dir, run_key)
 
 
 def publish_recordings(paths: RecordingPaths, out_dir: str | Path) -> RecordingPaths:
-    """Move the staged recordings into ``out_dir`` (created if needed; ``Path.replace`` per
-    file, a rename on the same file system) and remove the staging folder."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    moved = []
-    for p in (paths.mcap, paths.rrd):
-        target = out / p.name
-        p.replace(target)
-        moved.append(target)
+    """Move the staged recordings into ``out_dir`` (:func:`trackdeg.pipeline.outdir.publish`:
+    flushed, then renamed within ``out_dir``'s file system) and remove the staging folder."""
+    mcap, rrd = outdir.publish([paths.mcap, paths.rrd], out_dir)
     shutil.rmtree(paths.mcap.parent, ignore_errors=True)
-    return RecordingPaths(moved[0], moved[1])
+    return RecordingPaths(mcap, rrd)
 
 
 def record_run(mapped: MappedNetwork, evaluations: Sequence[Evaluation], inputs: StoreInputs,
                ranking: Sequence[HotspotScore], outcome: RunOutcome, out_dir: str | Path, db_url: str | None,
                *, dask_address: str | Any | None = None) -> RecordingPaths:
-    """Step 4: the stored run's recordings, staged beside ``out_dir`` (:func:`staging_dir_for`,
-    :func:`build_recordings`) and moved into it when both are complete
-    (:func:`publish_recordings`); the staging folder is removed whatever happens."""
-    staging = staging_dir_for(out_dir)
+    """Step 4: the stored run's recordings, staged in a hidden folder inside ``out_dir``
+    (:func:`staging_dir_for`, :func:`build_recordings`) and renamed into it when both are
+    complete (:func:`publish_recordings`); the staging folder is removed whatever happens
+    (and, after a SIGKILL, by the next run into ``out_dir``)."""
+    staging = staging_dir_for(out_dir, outcome.run_key)
     try:
         ids = store_hotspot_ids(db_url, outcome.run_id)
         staged = build_recordings(mapped, evaluations, inputs, ranking, outcome.run_id, outcome.run_key, staging,
                                   ids, dask_address=dask_address)
-        return publish_recordings(staged, out_dir)
+        return publish_recordings(staged, staging.parent)
     finally:
         shutil.rmtree(staging, ignore_errors=True)

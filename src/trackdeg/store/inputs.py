@@ -17,7 +17,7 @@ import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from datetime import datetime
+from datetime import date, datetime
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
@@ -50,6 +50,18 @@ def _finite(owner: str, name: str, value: float, *, minimum: float | None = None
         raise StoreInputError(f"{owner}: {name} must be >= {minimum}, got {value!r}")
 
 
+def _coordinates(owner: str, name: str, points: Sequence[tuple[float, float]]) -> tuple[tuple[float, float], ...]:
+    """``points`` as ``((lon, lat), ...)`` of finite WGS 84 degrees (longitude -180..180,
+    latitude -90..90), else :class:`StoreInputError` naming the point."""
+    out = []
+    for i, point in enumerate(points):
+        lon, lat = (float(v) for v in point)
+        if not (math.isfinite(lon) and math.isfinite(lat) and -180.0 <= lon <= 180.0 and -90.0 <= lat <= 90.0):
+            raise StoreInputError(f"{owner}: {name}[{i}] = ({lon!r}, {lat!r}) is no WGS 84 longitude/latitude")
+        out.append((lon, lat))
+    return tuple(out)
+
+
 def canonical_json(value: Any) -> str:
     """``value`` as canonical JSON (sorted keys, no spaces, no NaN): the text that is hashed."""
     try:
@@ -58,15 +70,20 @@ def canonical_json(value: Any) -> str:
         raise StoreInputError(f"not JSON-serialisable (finite numbers, str, lists, dicts): {err}") from err
 
 
-def compute_run_key(input_hashes: Mapping[str, str], parameters: Mapping[str, Any], solver_version: str) -> str:
+def compute_run_key(input_hashes: Mapping[str, str], parameters: Mapping[str, Any], solver_version: str,
+                    measured_on: date | None = None) -> str:
     """The run key: SHA-256 (hex) of the canonical JSON of the inputs' content hashes, the
-    parameters and the solver version. Equal inputs + parameters + solver version give the
-    same key, whatever the order of the mappings' keys."""
-    payload = {
+    parameters and the solver version (and the measurement date, where the run has one: the
+    same files given another campaign date are another run; without a date the key is that of
+    earlier versions). Equal inputs + parameters + solver version (+ date) give the same key,
+    whatever the order of the mappings' keys."""
+    payload: dict[str, Any] = {
         "input_hashes": dict(input_hashes),
         "parameters": dict(parameters),
         "solver_version": solver_version,
     }
+    if measured_on is not None:
+        payload["measured_on"] = measured_on.isoformat()
     return hashlib.sha256(canonical_json(payload).encode("utf-8")).hexdigest()
 
 
@@ -89,9 +106,17 @@ class RunInput:
         Durations of the pipeline's stages [s], e.g. ``{"sections_s": 1.2, "solve_s": 340.0}``.
     label : str or None
         Free text for people; not part of the run key.
+    measured_on : date or None
+        The campaign's measurement date (``--measured-on``, or the profile's ``measured_on``).
+    input_files : Mapping[str, str]
+        File name of every input, by input name (``{"profile": "profile.csv", ...}``); not
+        part of the run key (a renamed file is the same data).
+    detection : Mapping[str, Any]
+        The detection settings (:class:`trackdeg.network.detection.DetectionSettings`); they
+        are also among ``parameters``.
 
-    The run key (:attr:`run_key`) depends on ``input_hashes``, ``parameters`` and
-    ``solver_version`` only.
+    The run key (:attr:`run_key`) depends on ``input_hashes``, ``parameters``,
+    ``solver_version`` and ``measured_on`` only.
     """
 
     input_hashes: Mapping[str, str]
@@ -101,8 +126,16 @@ class RunInput:
     finished_at: datetime | None = None
     timings: Mapping[str, float] = field(default_factory=dict)
     label: str | None = None
+    measured_on: date | None = None
+    input_files: Mapping[str, str] = field(default_factory=dict)
+    detection: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        if self.measured_on is not None and (isinstance(self.measured_on, datetime)
+                                             or not isinstance(self.measured_on, date)):
+            raise StoreInputError(f"run: measured_on must be a date, got {self.measured_on!r}")
+        object.__setattr__(self, "input_files", {str(k): str(v) for k, v in self.input_files.items()})
+        object.__setattr__(self, "detection", json.loads(canonical_json(dict(self.detection))))
         if not self.input_hashes:
             raise StoreInputError("run: input_hashes must name at least one input")
         if not self.solver_version:
@@ -117,7 +150,7 @@ class RunInput:
     @property
     def run_key(self) -> str:
         """See :func:`compute_run_key`."""
-        return compute_run_key(self.input_hashes, self.parameters, self.solver_version)
+        return compute_run_key(self.input_hashes, self.parameters, self.solver_version, self.measured_on)
 
 
 @dataclass(frozen=True)
@@ -141,6 +174,8 @@ class TrackSummaryInput:
     profile_chainage_m, profile_stiffness_MN_per_m : sequences of float
         Chainage [m] and support stiffness [MN/m] of every sleeper (equal length); the store
         decimates long profiles (see :func:`trackdeg.store.write.decimate_profile`).
+    profile_coordinates : sequence of (float, float), optional
+        ``(longitude_deg, latitude_deg)`` (WGS 84) of every profile point, or empty.
     """
 
     line_id: str
@@ -152,9 +187,15 @@ class TrackSummaryInput:
     share_degraded: float
     profile_chainage_m: Floats = ()
     profile_stiffness_MN_per_m: Floats = ()
+    profile_coordinates: Sequence[tuple[float, float]] = ()
 
     def __post_init__(self) -> None:
         owner = f"track {self.line_id}/{self.track}"
+        coordinates = _coordinates(owner, "profile_coordinates", self.profile_coordinates)
+        if coordinates and len(coordinates) != len(self.profile_chainage_m):
+            raise StoreInputError(f"{owner}: profile_coordinates has {len(coordinates)} points, "
+                                  f"profile_chainage_m {len(self.profile_chainage_m)}")
+        object.__setattr__(self, "profile_coordinates", coordinates)
         _finite(owner, "length_m", self.length_m, minimum=0.0)
         _finite(owner, "stiffness_mean_MN_per_m", self.stiffness_mean_MN_per_m, minimum=0.0)
         _finite(owner, "stiffness_cov", self.stiffness_cov, minimum=0.0)
@@ -230,7 +271,17 @@ class HotspotInput:
     direction : "up" or "down"
         Direction of travel of the section: ``up`` towards increasing chainage (sleeper
         index), ``down`` the other way (as in :mod:`trackdeg.network.sections`). A hotspot evaluated in
-        both directions is two hotspots (two keys) with the same sleeper range.
+        both directions is two sections (two keys) with the same sleeper range: one physical
+        hotspot, ranked once (:mod:`trackdeg.network.ranking`).
+    chainage_end_m : float or None
+        Chainage of ``last_sleeper`` [m]; None: taken from the section's evaluations
+        (:func:`trackdeg.store.physical.section_end_chainage`).
+    length_m : float or None
+        Length of track the hotspot occupies [m]
+        (:func:`trackdeg.network.physical.hotspot_length_m`); None: from the same.
+    coordinates : sequence of (float, float), optional
+        ``(longitude_deg, latitude_deg)`` (WGS 84) of each degraded sleeper, in sleeper order
+        (n2 points), or empty.
     """
 
     key: str
@@ -245,9 +296,20 @@ class HotspotInput:
     r_values: Floats
     baseline_stiffness_MN_per_m: float
     direction: Direction = "up"
+    chainage_end_m: float | None = None
+    length_m: float | None = None
+    coordinates: Sequence[tuple[float, float]] = ()
 
     def __post_init__(self) -> None:
         owner = f"hotspot {self.key!r}"
+        coordinates = _coordinates(owner, "coordinates", self.coordinates)
+        if coordinates and len(coordinates) != self.n2:
+            raise StoreInputError(f"{owner}: coordinates has {len(coordinates)} points, n2 = {self.n2}")
+        object.__setattr__(self, "coordinates", coordinates)
+        for name in ("chainage_end_m", "length_m"):
+            value = getattr(self, name)
+            if value is not None:
+                _finite(owner, name, float(value), minimum=0.0 if name == "length_m" else None)
         r = _floats(owner, "r_values", self.r_values)
         if self.n2 < 1 or self.n1 < 0 or self.n3 < 0:
             raise StoreInputError(f"{owner}: need n2 >= 1, n1 >= 0, n3 >= 0, got {self.n1}/{self.n2}/{self.n3}")
@@ -276,7 +338,8 @@ def validate_evaluation(e: Evaluation) -> None:
     >= 0; the indicators ``rms_J``, ``mdd_J``, ``rms_dd_J``, ``dd_degraded_J`` and
     ``uniform_energy_J`` [J] and the profiles ``chainage_m`` [m] and ``energy_J`` [J] are finite
     (so is DD_i = E_{i+1} - E_i, Eq. (45) in [1], stored as ``dd_J`` with N - 1 values); the
-    achieved tolerance is >= 0; the period has at least one support and ``mdd_index`` names one
+    achieved tolerance and the raw error estimate (NaN and inf allowed) are >= 0; the period
+    has at least one support and ``mdd_index`` names one
     of them. Raises :class:`~trackdeg.errors.StoreInputError` naming the evaluation and field.
     """
     owner = f"evaluation {e.section_key!r}/{e.traffic!r}"
@@ -287,6 +350,8 @@ def validate_evaluation(e: Evaluation) -> None:
     for name in ("rms_J", "mdd_J", "rms_dd_J", "dd_degraded_J", "uniform_energy_J"):
         _finite(owner, name, float(getattr(e, name)))
     _finite(owner, "achieved_tolerance", e.achieved_tolerance, minimum=0.0)
+    if e.error_estimate < 0.0:  # NaN and inf are stored as they came (NULL / infinity)
+        raise StoreInputError(f"{owner}: error_estimate must be >= 0 (or NaN / inf), got {e.error_estimate!r}")
     for name in ("chainage_m", "energy_J"):
         values = getattr(e, name)
         if not np.isfinite(values).all():

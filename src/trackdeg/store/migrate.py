@@ -16,12 +16,13 @@ from alembic import command
 from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
-from sqlalchemy import text
+from sqlalchemy import inspect, text
 from sqlalchemy.engine import URL, Connection
 
-from trackdeg.errors import StoreSchemaError
+from trackdeg.errors import StoreFileError, StoreSchemaError
 from trackdeg.io.settings import mask_url
 from trackdeg.store.engine import create_store_engine, open_connection
+from trackdeg.store.models import Base
 
 #: Key of the PostgreSQL advisory lock held while migrating (any constant 64-bit integer).
 MIGRATION_LOCK_KEY = 0x7472_6B64_6567  # "trkdeg"
@@ -58,14 +59,35 @@ def current_revision(connection: Connection) -> str | None:
     return MigrationContext.configure(connection).get_current_revision()
 
 
+def require_not_foreign(connection: Connection, current: str | None) -> None:
+    """:class:`~trackdeg.errors.StoreFileError` if ``connection`` is a SQLite file of another
+    program: no trackdeg schema (``current`` is ``None``) but tables that are not trackdeg's.
+    trackdeg never adds its tables to such a file. (A PostgreSQL database may be shared with
+    other applications: not checked there.)"""
+    if current is not None or connection.dialect.name != "sqlite":
+        return
+    ours = {*Base.metadata.tables, "alembic_version"}
+    foreign = sorted(set(inspect(connection).get_table_names()) - ours)
+    if foreign:
+        shown = ", ".join(foreign[:5]) + (f" and {len(foreign) - 5} more" if len(foreign) > 5 else "")
+        raise StoreFileError(
+            str(connection.engine.url.database),
+            f"a SQLite database of another program (tables {shown}; no trackdeg schema); "
+            "give a new file name (trackdeg creates it) or the file of an existing store",
+        )
+
+
 def migrate_connection(connection: Connection, revision: str = "head") -> str | None:
     """Upgrade the database of ``connection`` to ``revision`` in one committed transaction,
-    unless it is there already; returns the revision it is at afterwards."""
+    unless it is there already; returns the revision it is at afterwards.
+    :class:`~trackdeg.errors.StoreFileError` for a SQLite file of another program
+    (:func:`require_not_foreign`)."""
     with connection.begin():
         if connection.dialect.name == "postgresql":
             connection.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": MIGRATION_LOCK_KEY})
         target = head_revision() if revision == "head" else revision
         current = current_revision(connection)
+        require_not_foreign(connection, current)
         if current is not None and current not in known_revisions():
             raise StoreSchemaError(
                 f"database {mask_url(connection.engine.url)} is at schema revision {current!r}, "
@@ -101,9 +123,11 @@ def require_current_schema(connection: Connection) -> None:
     head = head_revision()
     if current == head:
         return
+    require_not_foreign(connection, current)
     where = mask_url(connection.engine.url)
     if current is None:
         problem = "has no trackdeg schema"
     else:
         problem = f"is at schema revision {current}, this trackdeg reads {head}"
     raise StoreSchemaError(f"database {where} {problem}; run `trackdeg db upgrade --db URL`")
+

@@ -13,13 +13,14 @@ SQLite, JSONB on PostgreSQL.
 
 from __future__ import annotations
 
-from datetime import datetime
+from datetime import date, datetime
 from typing import Any
 
 from sqlalchemy import (
     JSON,
     Boolean,
     CheckConstraint,
+    Date,
     DateTime,
     Double,
     ForeignKey,
@@ -82,6 +83,11 @@ class Run(Base):
     n_tracks: Mapped[int] = mapped_column(Integer)
     n_hotspots: Mapped[int] = mapped_column(Integer)
     n_evaluations: Mapped[int] = mapped_column(Integer)
+    # revision 0004: the campaign (measurement date), the input files' names and hashes
+    # ({"profile": {"name": ..., "sha256": ...}, ...}) and the detection settings
+    measured_on: Mapped[date | None] = mapped_column(Date)
+    input_files: Mapped[dict[str, Any] | None] = mapped_column(JSONType)
+    detection: Mapped[dict[str, Any] | None] = mapped_column(JSONType)
 
     tracks: Mapped[list[TrackRow]] = relationship(back_populates="run", passive_deletes=True)
 
@@ -105,6 +111,8 @@ class TrackRow(Base):
     profile_step: Mapped[int] = mapped_column(Integer)
     profile_chainage_m: Mapped[list[Any]] = mapped_column(JSONType)
     profile_stiffness_MN_per_m: Mapped[list[Any]] = mapped_column(JSONType)
+    # revision 0004: [longitude_deg, latitude_deg] (WGS 84) at each profile point, or null
+    profile_coordinates: Mapped[list[Any] | None] = mapped_column(JSONType)
 
     run: Mapped[Run] = relationship(back_populates="tracks")
 
@@ -134,6 +142,11 @@ class HotspotRow(Base):
     min_r: Mapped[float] = mapped_column(Double)
     baseline_stiffness_MN_per_m: Mapped[float] = mapped_column(Double)
     direction: Mapped[str] = mapped_column(String(16))
+    # revision 0004: chainage of last_sleeper, the length of track the hotspot occupies
+    # (trackdeg.network.physical.hotspot_length_m) and [lon, lat] of each degraded sleeper
+    chainage_end_m: Mapped[float | None] = mapped_column(Double)
+    length_m: Mapped[float | None] = mapped_column(Double)
+    coordinates: Mapped[list[Any] | None] = mapped_column(JSONType)
 
 
 class EvaluationRow(Base):
@@ -160,6 +173,11 @@ class EvaluationRow(Base):
     uniform_energy_J: Mapped[float] = mapped_column(Double)
     converged: Mapped[bool] = mapped_column(Boolean)
     achieved_tolerance: Mapped[float] = mapped_column(Double)
+    #: Sleeper harmonics nh of the solve [-] (revision 0003; NULL before it).
+    sleeper_harmonics: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    #: The solver's raw relative error estimate [-] (quadrature + truncation + period; may be
+    #: infinite; NULL where it was NaN or stored before revision 0003).
+    error_estimate: Mapped[float | None] = mapped_column(Double, nullable=True)
 
 
 class EvaluationProfileRow(Base):
@@ -193,6 +211,9 @@ class RankingRow(Base):
     score_rms_J_per_year: Mapped[float] = mapped_column(Double)
     worst_traffic: Mapped[str] = mapped_column(String(100))
     mdd_J: Mapped[float] = mapped_column(Double)
+    # revision 0004: one ranking per physical hotspot, linked to its worst direction's section
+    direction_count: Mapped[int | None] = mapped_column(Integer)
+    worst_direction: Mapped[str | None] = mapped_column(String(16))
 
 
 #: The view of the ranked hotspots of complete runs, created by the migrations
@@ -223,9 +244,54 @@ HOTSPOT_RANKING_COLUMNS = (
     "hotspot_key",
     "hotspot_id",
     "run_key",
+    # revision 0004: one row per physical hotspot (line, track, first..last sleeper)
+    "direction_count",
+    "chainage_end_m",
+    "length_m",
+    "worst_direction",
 )
 
 #: The view of the network as it stands: each (line_id, track) from its latest complete run,
 #: all ranked together (``network_rank``); created by ``versions/0002_network_ranking.py``.
 NETWORK_RANKING_VIEW = "network_ranking"
 NETWORK_RANKING_COLUMNS = ("network_rank", *HOTSPOT_RANKING_COLUMNS)
+
+#: Per physical hotspot as it stands (the hotspots of its track's latest campaign), its score
+#: in every complete run of that track, in campaign order (measurement date; runs without one
+#: first, in the order written); created by ``versions/0004_physical_hotspots.py``.
+HOTSPOT_HISTORY_VIEW = "hotspot_history"
+HOTSPOT_HISTORY_COLUMNS = (
+    "line_id",
+    "track",
+    "first_sleeper",
+    "last_sleeper",
+    "campaign",
+    "run_id",
+    "measured_on",
+    "matched_first_sleeper",
+    "matched_last_sleeper",
+    "score_J_per_year",
+    "rank",
+)
+
+#: One row per hotspot x traffic class of complete runs, with the solve's convergence:
+#: created by ``versions/0003_evaluation_harmonics.py``. Its column names are a contract.
+HOTSPOT_EVALUATIONS_VIEW = "hotspot_evaluations"
+HOTSPOT_EVALUATIONS_COLUMNS = (
+    "line_id",
+    "track",
+    "chainage_m",
+    "first_sleeper",
+    "last_sleeper",
+    "direction",
+    "traffic",
+    "speed_kmh",
+    "rms_J",
+    "mdd_J",
+    "converged",
+    "achieved_tolerance",
+    "error_estimate",
+    "sleeper_harmonics",
+    "run_id",
+    "hotspot_key",
+)

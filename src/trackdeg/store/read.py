@@ -2,11 +2,14 @@
 what the report needs. Only complete runs are ever returned.
 
 A run is named by its integer id or by its run key (the full key or a unique prefix of at
-least :data:`MIN_KEY_PREFIX` characters); ``None`` means the latest complete run.
+least :data:`MIN_KEY_PREFIX` hex digits); ``None`` means the latest complete run. A number
+beyond any run id, or a prefix with other characters than hex digits, names no run (and no
+LIKE wildcard is ever passed on).
 """
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterator
 from contextlib import contextmanager
 from datetime import UTC, datetime
@@ -37,6 +40,12 @@ MIN_KEY_PREFIX = 6
 
 RunRef = int | str | None
 
+#: The largest run id (the id column is a 64-bit integer on PostgreSQL and SQLite); a larger
+#: number names no run.
+MAX_RUN_ID = 2**63 - 1
+_ASCII_DIGITS = re.compile(r"[0-9]+")
+_KEY_PREFIX = re.compile(r"[0-9a-f]+")
+
 #: Columns of :func:`runs`.
 RUNS_COLUMNS = (
     "run_id",
@@ -52,6 +61,10 @@ RUNS_COLUMNS = (
     "n_tracks",
     "n_hotspots",
     "n_evaluations",
+    # revision 0004: the campaign date, the input files (names and SHA-256) and the detection settings
+    "measured_on",
+    "input_files",
+    "detection",
 )
 
 
@@ -74,12 +87,14 @@ def resolve_run(connection: Connection, run: RunRef) -> int | None:
         latest = complete.order_by(Run.written_at.desc(), Run.id.desc()).limit(1)
         return connection.execute(latest).scalar_one_or_none()
     text_ref = str(run).strip()
-    if text_ref.isdigit():
+    if _ASCII_DIGITS.fullmatch(text_ref) and int(text_ref) <= MAX_RUN_ID:
         found = connection.execute(complete.where(Run.id == int(text_ref))).scalar_one_or_none()
         if found is not None:
             return found
-    if len(text_ref) >= MIN_KEY_PREFIX:
-        matches = connection.execute(complete.where(Run.run_key.startswith(text_ref.lower()))).scalars().all()
+    if len(text_ref) >= MIN_KEY_PREFIX and _KEY_PREFIX.fullmatch(text_ref.lower()):
+        # a run key is lowercase hex: no LIKE wildcard can be in the prefix (autoescape anyway)
+        prefix = complete.where(Run.run_key.startswith(text_ref.lower(), autoescape=True))
+        matches = connection.execute(prefix).scalars().all()
         if len(matches) == 1:
             return matches[0]
         if len(matches) > 1:
@@ -87,9 +102,14 @@ def resolve_run(connection: Connection, run: RunRef) -> int | None:
     recent = connection.execute(complete.order_by(Run.id.desc()).limit(10)).scalars().all()
     listing = ", ".join(str(i) for i in recent) or "none"
     raise RunNotFoundError(
-        f"no complete run {text_ref!r} (a run id, or a run key prefix of >= {MIN_KEY_PREFIX} "
-        f"characters); recent run ids: {listing}"
+        f"no complete run {_shown(text_ref)} (a run id, or a run key prefix of >= {MIN_KEY_PREFIX} "
+        f"hex digits); recent run ids: {listing}"
     )
+
+
+def _shown(text: str, limit: int = 80) -> str:
+    """``text`` quoted for a message, cut to ``limit`` characters."""
+    return repr(text if len(text) <= limit else text[:limit] + "...")
 
 
 def _check_top(top: int | None) -> None:
@@ -246,6 +266,8 @@ EVALUATION_COLUMNS = (
     "uniform_energy_J",
     "converged",
     "achieved_tolerance",
+    "error_estimate",
+    "sleeper_harmonics",
 )
 PROFILE_COLUMNS = ("sleeper", "chainage_m", "energy_J", "dd_J")
 
@@ -281,3 +303,15 @@ def evaluations(url: str | URL | None, run: RunRef = None, *, with_profiles: boo
     frame = pd.DataFrame([tuple(r) for r in rows], columns=names)
     frame["converged"] = frame["converged"].astype(bool)
     return frame
+
+
+def section_ids(url: str | URL | None, run: RunRef = None) -> dict[str, int]:
+    """Hotspot (section) key -> the store's hotspot id, for every section of ``run`` (default:
+    the latest complete run), ranked or not (the ranking links each physical hotspot to its
+    worst direction's section only); empty if the store holds no complete run."""
+    with reading(url) as connection:
+        run_id = resolve_run(connection, run)
+        if run_id is None:
+            return {}
+        rows = connection.execute(select(HotspotRow.hotspot_key, HotspotRow.id).where(HotspotRow.run_id == run_id))
+        return {str(k): int(i) for k, i in rows}

@@ -31,6 +31,7 @@ period (N); ``dd_J`` is DD_i = E_{i+1} - E_i (Eq. (45) in [1]), N - 1 values.
 
 from __future__ import annotations
 
+import math
 import time
 from collections import Counter
 from collections.abc import Sequence
@@ -44,7 +45,7 @@ from sqlalchemy.exc import IntegrityError
 
 from trackdeg.errors import StoreInputError
 from trackdeg.io.recordings.records import MAX_PROFILE_POINTS, decimate_indices
-from trackdeg.network.ranking import HotspotScore, TrafficLoad, rank_hotspots
+from trackdeg.network.ranking import HotspotScore, rank_hotspots
 from trackdeg.store.engine import create_store_engine, open_connection
 from trackdeg.store.inputs import (
     Floats,
@@ -65,6 +66,7 @@ from trackdeg.store.models import (
     Run,
     TrackRow,
 )
+from trackdeg.store.physical import hotspot_length_m, physical_loads, rounded_speed_kmh, section_end_chainage
 
 if TYPE_CHECKING:
     from trackdeg.network.evaluation import Evaluation
@@ -142,13 +144,16 @@ def _check_references(
 
 
 def rank(hotspots: Sequence[HotspotInput], evaluations: Sequence[Evaluation]) -> list[HotspotScore]:
-    """The ranking of a run's hotspots: the one adapter from the store's inputs to
-    :func:`trackdeg.network.ranking.rank_hotspots`.
+    """The ranking of a run's physical hotspots: the one adapter from the store's inputs to
+    :func:`trackdeg.network.ranking.rank_hotspots`. The sections of one stretch of track
+    (line, track, first..last sleeper; one per direction) form one physical hotspot
+    (:func:`trackdeg.network.physical.physical_key`), scored over all its directions and classes.
 
     Parameters
     ----------
     hotspots : sequence of HotspotInput
-        The run's hotspots (their line and track place the evaluations).
+        The run's hotspot sections (their line, track, sleepers and direction place the
+        evaluations).
     evaluations : sequence of Evaluation
         Every evaluation of those hotspots (``section_key`` = :attr:`HotspotInput.key`); its
         ``mdd_J``, ``rms_dd_J`` [J per axle passage] and ``axles_per_day`` [1/d] are used.
@@ -156,41 +161,36 @@ def rank(hotspots: Sequence[HotspotInput], evaluations: Sequence[Evaluation]) ->
     Returns
     -------
     list of HotspotScore
-        One score per evaluated hotspot, by rank (score = sum over classes of MDD x axles per
-        day x 365 [J/yr]; see :mod:`trackdeg.network.ranking`).
+        One score per evaluated physical hotspot, by rank (score = sum over directions and
+        classes of MDD x axles per day x 365 [J/yr]; see :mod:`trackdeg.network.ranking`).
 
     Raises
     ------
     trackdeg.errors.StoreInputError
         If an evaluation names an unknown hotspot.
     """
-    where = {h.key: (h.line_id, h.track) for h in hotspots}
-    missing = sorted({e.section_key for e in evaluations} - set(where))
+    sections = [{"key": h.key, "line_id": h.line_id, "track": h.track, "first_sleeper": h.first_sleeper,
+                 "last_sleeper": h.last_sleeper, "direction": h.direction} for h in hotspots]
+    missing = sorted({e.section_key for e in evaluations} - {h.key for h in hotspots})
     if missing:
         raise StoreInputError(f"evaluations of unknown hotspots: {missing[:10]}")
-    return rank_hotspots(
-        TrafficLoad(
-            hotspot=e.section_key,
-            line_id=where[e.section_key][0],
-            track=where[e.section_key][1],
-            traffic=str(e.traffic),
-            mdd_J=float(e.mdd_J),
-            rms_dd_J=float(e.rms_dd_J),
-            axles_per_day=float(e.axles_per_day),
-        )
-        for e in evaluations
-    )
+    loads = physical_loads(sections, (
+        {"section_key": e.section_key, "traffic": e.traffic, "mdd_J": e.mdd_J, "rms_dd_J": e.rms_dd_J,
+         "axles_per_day": e.axles_per_day} for e in evaluations))
+    return rank_hotspots(loads)
 
 
 def _check_ranking(hotspots: Sequence[HotspotInput], ranking: Sequence[HotspotScore]) -> None:
-    """:class:`StoreInputError` unless ``ranking`` ranks every hotspot once, 1..n."""
+    """:class:`StoreInputError` unless ``ranking`` ranks every hotspot section once (in one
+    physical hotspot, with the ranking's section one of them), 1..n."""
     keys = sorted(h.key for h in hotspots)
-    if sorted(s.hotspot for s in ranking) != keys:
+    named = sorted(k for s in ranking for k in (s.sections or (s.hotspot,)))
+    if named != keys or any(s.sections and s.hotspot not in s.sections for s in ranking):
         raise StoreInputError(
-            f"the ranking names {len(ranking)} hotspots, not the run's {len(keys)} (each once); "
+            f"the ranking names {len(named)} hotspot sections, not the run's {len(keys)} (each once); "
             "pass the ranking of these inputs (trackdeg.store.write.rank) or none"
         )
-    if sorted(s.rank for s in ranking) != list(range(1, len(keys) + 1)):
+    if sorted(s.rank for s in ranking) != list(range(1, len(ranking) + 1)):
         raise StoreInputError("the ranking's ranks are not 1..n")
 
 
@@ -275,12 +275,16 @@ def _write_all(
             "started_at": run.started_at,
             "finished_at": run.finished_at,
             "n_tracks": len(tracks),
-            "n_hotspots": len(hotspots),
+            "n_hotspots": len(scores),  # physical hotspots
             "n_evaluations": len(evaluations),
+            "measured_on": run.measured_on,
+            "input_files": {name: {"name": run.input_files.get(name), "sha256": digest}
+                            for name, digest in run.input_hashes.items()},
+            "detection": dict(run.detection) or None,
         },
     ).scalar_one()
     track_ids = _insert_tracks(connection, run_id, tracks, hotspots)
-    hotspot_ids = _insert_hotspots(connection, run_id, track_ids, hotspots)
+    hotspot_ids = _insert_hotspots(connection, run_id, track_ids, hotspots, evaluations)
     _insert_evaluations(connection, run_id, hotspot_ids, evaluations)
     _insert_rankings(connection, run_id, hotspot_ids, scores)
     connection.execute(
@@ -309,12 +313,15 @@ def _insert_tracks(
     tracks: Sequence[TrackSummaryInput],
     hotspots: Sequence[HotspotInput],
 ) -> dict[tuple[str, str], int]:
-    counts: dict[tuple[str, str], int] = {}
-    for h in hotspots:
-        counts[(h.line_id, h.track)] = counts.get((h.line_id, h.track), 0) + 1
+    counts = Counter((h.line_id, h.track) for h in {(h.line_id, h.track, h.first_sleeper, h.last_sleeper): h
+                                                     for h in hotspots}.values())  # physical hotspots
     rows = []
     for t in tracks:
         step, chainage, stiffness = decimate_profile(t.profile_chainage_m, t.profile_stiffness_MN_per_m)
+        coordinates = None
+        if t.profile_coordinates:
+            _, kept = decimate_indices(np.asarray(t.profile_stiffness_MN_per_m, dtype=float), MAX_PROFILE_POINTS)
+            coordinates = [list(t.profile_coordinates[int(i)]) for i in kept]
         rows.append(
             {
                 "run_id": run_id,
@@ -329,6 +336,7 @@ def _insert_tracks(
                 "profile_step": step,
                 "profile_chainage_m": chainage,
                 "profile_stiffness_MN_per_m": stiffness,
+                "profile_coordinates": coordinates,
             }
         )
     ids = _insert_returning_ids(connection, TrackRow, rows)
@@ -340,7 +348,9 @@ def _insert_hotspots(
     run_id: int,
     track_ids: dict[tuple[str, str], int],
     hotspots: Sequence[HotspotInput],
+    evaluations: Sequence[Evaluation],
 ) -> dict[str, int]:
+    ends = _section_ends(hotspots, evaluations)
     rows = [
         {
             "run_id": run_id,
@@ -356,11 +366,43 @@ def _insert_hotspots(
             "min_r": h.min_r,
             "baseline_stiffness_MN_per_m": h.baseline_stiffness_MN_per_m,
             "direction": h.direction,
+            "chainage_end_m": ends[h.key][0],
+            "length_m": ends[h.key][1],
+            "coordinates": [list(p) for p in h.coordinates] or None,
         }
         for h in hotspots
     ]
     ids = _insert_returning_ids(connection, HotspotRow, rows)
     return {h.key: i for h, i in zip(hotspots, ids, strict=True)}
+
+
+def _section_ends(hotspots: Sequence[HotspotInput],
+                  evaluations: Sequence[Evaluation]) -> dict[str, tuple[float | None, float | None]]:
+    """Per section key ``(chainage_end_m, length_m)``: as given, else from the first evaluation
+    of the physical hotspot's ``down`` section (exact), else of its own
+    (:func:`trackdeg.store.physical.section_end_chainage`); ``(None, None)`` without either."""
+    first_chainage: dict[str, Any] = {}
+    for e in evaluations:
+        first_chainage.setdefault(e.section_key, e.chainage_m)
+    derived: dict[tuple[str, str, int, int], tuple[int, float, float]] = {}
+    for h in hotspots:
+        chainage = first_chainage.get(h.key)
+        if chainage is None or len(chainage) == 0:
+            continue
+        last, spacing = section_end_chainage(h.direction, h.n1, h.n2, chainage)
+        place = (h.line_id, h.track, h.first_sleeper, h.last_sleeper)
+        exact = 0 if h.direction == "down" else 1
+        if place not in derived or exact < derived[place][0]:
+            derived[place] = (exact, last, spacing)
+    out: dict[str, tuple[float | None, float | None]] = {}
+    for h in hotspots:
+        found = derived.get((h.line_id, h.track, h.first_sleeper, h.last_sleeper))
+        end: float | None = h.chainage_end_m if h.chainage_end_m is not None else (found[1] if found else None)
+        length: float | None = h.length_m
+        if length is None and end is not None and found is not None:
+            length = hotspot_length_m(h.chainage_m, end, found[2])
+        out[h.key] = (None if end is None else float(end), None if length is None else float(length))
+    return out
 
 
 #: The float columns of ``evaluations`` taken as they are from :class:`Evaluation`.
@@ -380,11 +422,15 @@ def _insert_evaluations(
             "hotspot_id": hotspot_ids[e.section_key],
             "traffic": e.traffic,
             **{name: float(getattr(e, name)) for name in _FLOAT_COLUMNS},
+            "speed_kmh": rounded_speed_kmh(e.speed_kmh),
             "mdd_index": int(e.mdd_index),
             "mdd_sleeper": e.mdd_sleeper,
             "mdd_chainage_m": e.mdd_chainage_m,
             "converged": bool(e.converged),
             "achieved_tolerance": e.achieved_tolerance,
+            "sleeper_harmonics": int(e.sleeper_harmonics),
+            # the raw estimate; NaN has no portable SQL value (SQLite stores it as NULL)
+            "error_estimate": None if math.isnan(e.error_estimate) else float(e.error_estimate),
         }
         for e in evaluations
     ]
@@ -420,6 +466,8 @@ def _insert_rankings(
             "score_rms_J_per_year": s.score_rms_J_per_year,
             "worst_traffic": s.worst_traffic,
             "mdd_J": s.worst_mdd_J,
+            "direction_count": s.direction_count,
+            "worst_direction": s.worst_direction,
         }
         for s in scores
     ]

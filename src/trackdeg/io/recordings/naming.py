@@ -124,7 +124,18 @@ class RecordingNames:
         return f"{self.line[line_id]}/{self.track[(line_id, track)]}"
 
 
-def recording_paths(out_dir: str | os.PathLike[str], run_id: int) -> tuple[Path, Path]:
-    """``(out_dir/run-<id>.mcap, out_dir/run-<id>.rrd)``: the file names of a run's recordings."""
+#: Characters of the run key in the recordings' file names (:func:`recording_paths`).
+RUN_KEY_CHARS = 8
+
+
+def recording_paths(out_dir: str | os.PathLike[str], run_id: int,
+                    run_key: str | None = None) -> tuple[Path, Path]:
+    """``(out_dir/<stem>.mcap, out_dir/<stem>.rrd)``: the file names of a run's recordings.
+
+    ``<stem>`` is ``run-<id>-<key8>`` with the first :data:`RUN_KEY_CHARS` characters of the
+    run key (what the pipeline writes: two stores sharing one output folder, whose run ids
+    overlap, do not overwrite each other's files), or ``run-<id>`` without ``run_key``.
+    """
     out = Path(out_dir)
-    return out / f"run-{int(run_id)}.mcap", out / f"run-{int(run_id)}.rrd"
+    stem = f"run-{int(run_id)}" if run_key is None else f"run-{int(run_id)}-{run_key[:RUN_KEY_CHARS]}"
+    return out / f"{stem}.mcap", out / f"{stem}.rrd"

@@ -1,0 +1,299 @@
+"""One solution of the wheel/track model at a fixed harmonic count: the building block of :func:`solve`.
+
+At a fixed number of sleeper harmonics nh (Nt = nh N + (N - 1) // 2 rail harmonics, Eq. (11)
+in [1]) a *pass* integrates theta(0) = (1/2pi) int Theta(omega) d omega (Eqs. (29)-(33)),
+solves the contact-force harmonics (Eqs. (36)-(40)) and integrates the energy dissipated in
+every ballast damper (Eqs. (41)-(42), by Parseval), both integrals by the adaptive
+Gauss-Kronrod rule of :mod:`trackdeg.core.quadrature`. :func:`solve_pass` returns the raw
+numbers with the quadrature's own error estimate and nothing else: no truncation estimate,
+no period check. :func:`trackdeg.core.solver.solve` builds a checked
+:class:`~trackdeg.core.solution.Result` from two or more passes; the §3.2 calibration's trial
+periods and the uniform-track references use passes directly.
+
+References
+----------
+.. [1] M. Sadri, T. Lu, M. Steenbergen (2019). Railway track degradation: the contribution
+   of a spatially variant support stiffness - local variation. J. Sound Vib. 455, 203-220.
+   https://doi.org/10.1016/j.jsv.2019.05.006
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from trackdeg.core import quadrature as quad
+from trackdeg.core.dynamics import sleeper_transfer
+from trackdeg.core.kernels import DenseKernel, Kernel, Method, harmonic_count, select_prepared
+from trackdeg.core.params import Track, Wheel
+from trackdeg.core.solution import SolverSettings
+from trackdeg.core.structured_kernel import StructuredKernel, apply_reference_class, reference_class
+from trackdeg.errors import ParameterError
+
+__all__ = ["PANEL_RATIO", "PANEL_STEP", "Pass", "contact_force", "cutoff_frequency", "initial_panels",
+           "make_kernel", "sleeper_harmonics_of", "solve_pass"]
+
+
+def make_kernel(track: Track, nt: int, speed: float | None, method: Method) -> Kernel:
+    """The kernel of ``method`` for ``track`` with the harmonics -``nt``..``nt`` at speed
+    ``speed`` [m/s] (None for the stationary receptance).
+
+    Raises
+    ------
+    ParameterError
+        ``method`` is neither ``"structured"`` nor ``"dense"``.
+    """
+    if method == "dense":
+        return DenseKernel(track, nt, speed)
+    if method == "structured":
+        return StructuredKernel(track, nt, speed)
+    raise ParameterError("method", f"unknown method {method!r}; valid: structured, dense")
+
+
+def sleeper_harmonics_of(n_supports: int, nt: int) -> int:
+    """nh of a rail expansion -``nt``..``nt`` over ``n_supports`` supports (the inverse of
+    :func:`~trackdeg.core.kernels.harmonic_count`) [-]."""
+    return (nt - (n_supports - 1) // 2) // n_supports
+
+
+#: Initial panels of the frequency quadrature: the linear part's step in units of
+#: max(Omega, v beta / 2) and the geometric ratio above it. Measured on the nominal hotspot
+#: (10/100/300 km/h): the adaptive rule then meets its tolerance with ~350 nodes, and the
+#: energies agree with a 1e-9 run to ~2e-9 (the GK error estimate is far more pessimistic).
+PANEL_STEP = 6.0
+PANEL_RATIO = 1.5
+
+
+def cutoff_frequency(track: Track, speed: float, nt: int) -> float:
+    """omega_c [rad/s] of the frequency map: max(3 (Nt + 1) Omega, 2 pi 2500 Hz), above which
+    the integrands are smooth and decay algebraically (docs/MODEL.md, "Numerics")."""
+    Omega = 2.0 * np.pi * speed / track.period_length
+    return float(max(3.0 * (nt + 1) * Omega, 2.0 * np.pi * 2500.0))
+
+
+def initial_panels(fmap: quad.FrequencyMap, speed: float, track: Track, nt: int) -> np.ndarray:
+    """Initial panels in tau: fine where the moving-load harmonics live (omega <~ (Nt+1) Omega
+    plus the quasi-static width), geometric above up to the cut-off, a few tail panels.
+
+    Parameters
+    ----------
+    fmap : FrequencyMap
+        The map tau -> omega (its ``omega_c`` from :func:`cutoff_frequency`).
+    speed : float
+        v [m/s].
+    track : Track
+        The period.
+    nt : int
+        Nt, the highest rail harmonic [-].
+
+    Returns
+    -------
+    ndarray
+        (P, 2) panel ends in tau.
+    """
+    omega_c = fmap.omega_c
+    Omega = 2.0 * np.pi * speed / track.period_length
+    k_s = track.reference.static_stiffness / track.sleeper_spacing
+    beta = (max(k_s, 1e-30) / (4.0 * track.rail.bending_stiffness)) ** 0.25
+    width = speed * beta  # quasi-static peak width [rad/s]
+    om_h = min((nt + 1) * Omega + 4.0 * width, omega_c)
+    step = PANEL_STEP * max(Omega, 0.5 * width)
+    lin = np.arange(0.0, om_h, step)
+    geo = om_h * PANEL_RATIO ** np.arange(1, 400)
+    geo = geo[geo < omega_c]
+    pts = np.unique(np.concatenate([lin, [om_h], geo, [omega_c]]))
+    tau = pts / omega_c
+    tail = 1.0 + np.array([0.0, 0.5, 0.75, 0.875, 0.9375, 1.0])
+    tau = np.concatenate([tau[tau < 1.0], tail])
+    return np.stack([tau[:-1], tau[1:]], axis=1)
+
+
+@dataclass(frozen=True)
+class Pass:
+    """One solution at a fixed harmonic count: the raw numbers of :func:`solve_pass`.
+
+    Attributes
+    ----------
+    energy : ndarray
+        (N,) E_i [J] (Eq. 42).
+    F : ndarray
+        (M,) contact-force harmonics F_m [N] (Eq. 8), m = -Nt..Nt.
+    theta0 : ndarray
+        (M, M) theta(0) [m/N] (Eq. 33).
+    quad_theta, quad_energy : Quadrature
+        The final rules of the theta(0) and the energy integrals.
+    quad_error : float
+        The larger of the two rules' relative error estimates [-].
+    quad_converged : bool
+        Whether both rules met the quadrature tolerance.
+    nt : int
+        Nt [-].
+    rail_spectrum : ndarray
+        (K, N) w_b(x_i, omega) at the energy rule's nodes, without exp(-j omega x_i / v) [m s].
+    uniform_energy : float or None
+        E of the reference support's uniform track on the same nodes [J], if computed.
+    """
+
+    energy: np.ndarray
+    F: np.ndarray
+    theta0: np.ndarray
+    quad_theta: quad.Quadrature
+    quad_energy: quad.Quadrature
+    quad_error: float
+    quad_converged: bool
+    nt: int
+    rail_spectrum: np.ndarray
+    uniform_energy: float | None
+
+    @property
+    def sleeper_harmonics(self) -> int:
+        """nh of this pass [-]."""
+        return sleeper_harmonics_of(int(self.energy.size), self.nt)
+
+
+def contact_force(theta0: np.ndarray, n: np.ndarray, wheel: Wheel, speed: float, Omega: float) -> np.ndarray:
+    """Contact-force harmonics F_m [N] from theta(0) over the harmonics ``n`` (Eqs. 36-40):
+    H f = (Q/v) theta*, h_mn = theta_mn(0)/v + delta_mn (1/k_H - 1/(m_w (m Omega)^2)), F_0 = -Q.
+
+    Parameters
+    ----------
+    theta0 : ndarray
+        (M, M) theta(0) over the harmonics ``n`` [m/N].
+    n : ndarray
+        (M,) harmonic numbers, including 0.
+    wheel : Wheel
+        The wheel.
+    speed : float
+        v [m/s].
+    Omega : float
+        2 pi v / l* [rad/s].
+
+    Returns
+    -------
+    ndarray
+        (M,) complex F_m [N].
+    """
+    Q = wheel.static_load
+    nz = n != 0
+    m_nz = n[nz].astype(float)
+    H = theta0[np.ix_(nz, nz)] / speed
+    H[np.diag_indices_from(H)] += 1.0 / wheel.contact_stiffness - 1.0 / (wheel.unsprung_mass * (m_nz * Omega) ** 2)
+    F = np.empty(n.size, dtype=complex)
+    zero = int(np.flatnonzero(~nz)[0])
+    F[nz] = np.linalg.solve(H, (Q / speed) * theta0[nz, zero])
+    F[~nz] = -Q
+    return F
+
+
+def solve_pass(
+    track: Track,
+    wheel: Wheel,
+    speed: float,
+    nh: int,
+    settings: SolverSettings,
+    *,
+    with_uniform: bool = False,
+    max_panels: int = 20000,
+    panels: np.ndarray | None = None,
+) -> Pass:
+    """One solution at ``nh`` sleeper harmonics: theta(0), the contact force and every E_i.
+
+    No truncation estimate and no period check: :func:`trackdeg.core.solver.solve` adds them.
+
+    Parameters
+    ----------
+    track : Track
+        One period; the wheel runs towards increasing support index.
+    wheel : Wheel
+        The wheel.
+    speed : float
+        v [m/s] (checked by the caller).
+    nh : int
+        Sleeper harmonics nh >= 1 [-] (Nt = nh N + (N - 1) // 2).
+    settings : SolverSettings
+        Method and quadrature tolerance (``settings.quad_rtol``).
+    with_uniform : bool
+        Also integrate the uniform track of the reference support on the same nodes (structured
+        method, N > 1: only residue class 0 of the reference part carries it, at almost no cost).
+    max_panels : int
+        Largest number of quadrature panels per integral (the node budget) [-]; a rule that
+        reaches it is returned with ``quad_converged`` False.
+    panels : ndarray, optional
+        (P, 2) initial panels in tau of the same frequency map (another pass's final rule, e.g.
+        the pass at nh for its check at nh + 1: the refinement then starts where it ended);
+        default :func:`initial_panels`.
+
+    Returns
+    -------
+    Pass
+        The raw numbers.
+    """
+    N = track.n_supports
+    nt = harmonic_count(N, nh)
+    kern = make_kernel(track, nt, speed, settings.method)
+    M = kern.M
+    Omega = 2.0 * np.pi * speed / track.period_length
+    rtol = settings.quad_rtol
+    fmap = quad.FrequencyMap(cutoff_frequency(track, speed, nt))
+    if panels is None:
+        panels = initial_panels(fmap, speed, track, nt)
+
+    # --- pass 1: theta(0), driven by the static column of Theta and the per-harmonic diagonal
+    n = kern.lay.n
+    probe = np.zeros(M, dtype=complex)
+    probe[nt] = 1.0
+    cache: list[dict[str, np.ndarray]] = []
+
+    def f_probe(om: np.ndarray) -> np.ndarray:
+        prep = kern.prepare(om, om / speed)
+        cache.append(prep)
+        return kern.monitor(prep, probe)
+
+    _, q1, ok1 = quad.adaptive(f_probe, panels, fmap, rtol, per_component=False, max_panels=max_panels)
+    prep1 = select_prepared(cache, q1.omega)
+    cache.clear()
+    A = kern.integral(prep1, q1.weight)
+    # Theta(-omega) = P conj(Theta(omega)) P, P flips m -> -m  (real-signal symmetry)
+    theta0 = (A + np.conj(A[::-1, ::-1])) / (2.0 * np.pi)
+
+    # --- contact force harmonics, Eqs. 36-40
+    F = contact_force(theta0, n, wheel, speed, Omega)
+    uni = with_uniform and isinstance(kern, StructuredKernel) and N > 1
+    if uni:
+        lay = kern.lay
+        b0 = int(lay.mask[0].sum())
+        pos0 = lay.members[0][:b0]  # harmonics n = 0 mod N, ascending
+        y0, d0, gD0 = reference_class(prep1, b0)
+        A0 = -np.einsum("k,ka,kb->ab", q1.weight * gD0, y0, y0)
+        A0[np.diag_indices(b0)] = q1.weight @ d0
+        theta_u = (A0 + np.conj(A0[::-1, ::-1])) / (2.0 * np.pi)
+        F_u = contact_force(theta_u, n[pos0], wheel, speed, Omega)
+        ref = kern.ref_arrays
+
+    # --- pass 2: E_i = (c_b,i / pi) int_0^inf |v_s,i|^2 d omega  (Eq. 41-42, Parseval)
+    pk, pc, ms, bk, bc = kern.arrays
+    expo = np.exp(2j * np.pi * np.outer(n, np.arange(N)) / N)  # (M, N): sum_m exp(j 2 pi m i / N)
+    spectra: list[dict[str, np.ndarray]] = []
+
+    def f_energy(om: np.ndarray) -> np.ndarray:
+        prep = prep1 if np.array_equal(om, q1.omega) else kern.prepare(om, om / speed, for_integral=False)
+        # w_b(x_i, omega) = -(1/v) sum_m exp(j 2 pi m i/N) (Theta F)_m, without exp(-j omega x_i/v)
+        wb = -(kern.apply(prep, F) @ expo) / speed
+        spectra.append({"omega": om, "wb": wb})
+        T = sleeper_transfer(pk, pc, ms, bk, bc, om[:, None])
+        vs = 1j * om[:, None] * T * wb
+        out = (np.abs(vs) ** 2) * (bc / np.pi)[None, :]
+        if uni:
+            # the uniform track: every support sees -(1/v) sum_{m in class 0} (Theta_u F_u)_m
+            wb_u = -apply_reference_class(*reference_class(prep, b0), F_u).sum(axis=1) / speed
+            vs_u = 1j * om * sleeper_transfer(*ref, om) * wb_u
+            out = np.concatenate([out, ((np.abs(vs_u) ** 2) * (ref[4] / np.pi))[:, None]], axis=1)
+        energy_density: np.ndarray = out
+        return energy_density
+
+    energy, q2, ok2 = quad.adaptive(f_energy, q1.panels, fmap, rtol, per_component=True, max_panels=max_panels)
+    energy = np.real(energy)
+    e_uni = float(energy[N]) if uni else None
+    wb_final = select_prepared(spectra, q2.omega)["wb"]
+    return Pass(energy[:N], F, theta0, q1, q2, max(q1.error, q2.error), ok1 and ok2, nt, wb_final, e_uni)
