@@ -191,10 +191,11 @@ def cli_compare(kms: list[float | None], repeat: int, workdir: Path) -> list[dic
     """``--cli-compare``: ``repeat`` alternating pairs per network; prints each pair and the medians."""
     prefect_home = workdir / "prefect-home"
     summary = []
-    for km in kms:
+    for n, km in enumerate(kms):
         profile, operations = network_files(km, workdir)
         case = "sample" if km is None else f"{km:g} km"
-        cli_case(profile, operations, workdir, prefect_home, True)  # warm-up: creates the server's database
+        if n == 0:  # warm-up: creates the server's database (once: every network shares it)
+            cli_case(profile, operations, workdir, prefect_home, True)
         ratios = []
         for i in range(repeat):
             order = (True, False) if i % 2 == 0 else (False, True)

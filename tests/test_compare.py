@@ -178,10 +178,17 @@ def test_older_store_with_runs_is_migrated(tmp_path: Path) -> None:
     shutil.copy(c.url.removeprefix("sqlite:///"), path)
     url = f"sqlite:///{path}"
     current = {r: hotspots(c.url, run=r) for r in (c.run_a, c.run_b)}
+    counts = "SELECT id, n_hotspots FROM runs ORDER BY id"
+    track_counts = "SELECT id, n_hotspots FROM tracks ORDER BY id"
+    physical_counts, physical_track_counts = _sql(url, counts), _sql(url, track_counts)
     assert downgrade(url, "0003") == "0003"
     old = _sql(url, "SELECT run_id, line_id, track, first_sleeper, direction FROM hotspot_ranking")
     assert old.duplicated(["run_id", "line_id", "track", "first_sleeper"]).any()  # per direction
+    # 0003 counted sections; the upgrade counts physical hotspots again, as the writer does
+    assert (_sql(url, counts)["n_hotspots"] > physical_counts["n_hotspots"]).any()
     assert upgrade(url) == head_revision()
+    pd.testing.assert_frame_equal(_sql(url, counts), physical_counts)
+    pd.testing.assert_frame_equal(_sql(url, track_counts), physical_track_counts)
     for run_id, before in current.items():
         after = hotspots(url, run=run_id)
         # an old run does not hold the measured chainage of a hotspot's last sleeper: the

@@ -142,3 +142,34 @@ def test_group_harmonics_refuse_nonsense() -> None:
     with pytest.raises(ParameterError, match="truncation_estimate"):
         GroupHarmonics(2, float("nan"))
     assert replace(GroupHarmonics(2, 0.001), harmonics=3).harmonics == 3
+
+
+def test_a_process_calibrates_the_same_job_once(sample_run: tuple[str, MappedNetwork]) -> None:
+    """The calibrations are kept by content (section, class, settings, solver version): a
+    second run of the same network calibrates nothing, a changed section is calibrated anew,
+    and what is reused equals a fresh calibration."""
+    from dataclasses import replace
+
+    from trackdeg.pipeline import harmonics as pipeline_harmonics
+
+    _, mapped = sample_run
+    pairs = steps.pair_jobs(mapped.sections, mapped.network.operations)
+    calls: list[int] = []
+
+    def counting_map(func, items):  # type: ignore[no-untyped-def]
+        calls.append(len(items))
+        return list(map(func, items))
+
+    pipeline_harmonics.clear_calibrations()
+    first = pipeline_harmonics.calibrate_harmonics(pairs, counting_map)
+    again = pipeline_harmonics.calibrate_harmonics(pairs, counting_map)
+    assert calls == [len(worst_jobs(pairs)), 0]
+    assert again == first == mapped.harmonics
+    # one section moved (a re-survey): its key differs, so its group is calibrated again
+    section, traffic = next(iter(worst_jobs(pairs).values()))
+    h = section.hotspot
+    moved = replace(section, hotspot=replace(h, chainage=h.chainage + 1.0, chainage_end=h.chainage_end + 1.0))
+    key = pipeline_harmonics.calibration_key
+    assert key((moved, traffic)) != key((section, traffic))
+    pipeline_harmonics.calibrate_harmonics([(moved, traffic)], counting_map)
+    assert calls[-1] == 1

@@ -159,7 +159,7 @@ def test_filters_top_line_and_run(store_url: str, small: SyntheticRun) -> None:
     assert line["rank"].is_monotonic_increasing
     csv = runner.invoke(app, ["hotspots", "--db", store_url, "--run", str(first.run_id), "--top", "2", "--csv"])
     assert csv.exit_code == 0, csv.output
-    assert csv.stdout.splitlines()[0].split(",") == list(HOTSPOT_RANKING_COLUMNS)
+    assert csv.stdout.splitlines()[0].split(",") == [*HOTSPOT_RANKING_COLUMNS, "trend"]
     assert len(csv.stdout.splitlines()) == 3
     with pytest.raises(RunNotFoundError, match="recent run ids"):
         hotspots(store_url, run=9999)

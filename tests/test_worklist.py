@@ -239,3 +239,20 @@ def test_speed_is_stored_rounded() -> None:
     finally:
         engine.dispose()
     assert speeds == {80.0, 140.0, 300.0}
+
+
+def test_run_json_end_to_end_is_clean_json(tmp_path: Path) -> None:
+    """``trackdeg run --json``: stdout is one JSON document (no progress bar, no table) whose
+    top hotspots are the store's ranking."""
+    from trackdeg.testing.synthetic import write_network
+
+    files = write_network(tmp_path / "net", 1.0, 3)
+    db = tmp_path / "j.db"
+    code, out, err = _invoke("run", "--no-prefect", "--json", str(files["profile"]), str(files["operations"]),
+                             "--db", f"sqlite:///{db}", "--out", str(tmp_path / "out"))
+    assert code == 0, err
+    payload = json.loads(out)
+    stored = hotspots(f"sqlite:///{db}", run=payload["run_id"])
+    assert [h["rank"] for h in payload["top"]] == list(stored["rank"][: len(payload["top"])])
+    assert [h["score_J_per_year"] for h in payload["top"]] == list(stored["score_J_per_year"][: len(payload["top"])])
+    assert set(payload["recordings"]) == {"mcap", "rrd"}

@@ -168,11 +168,13 @@ def stop_temporary_server() -> None:
     (:func:`trackdeg.orchestration.temporary_server.settle` says why)."""
     from prefect.server.api.server import SubprocessASGIServer
 
+    from trackdeg.orchestration.flow import FLOW_RUNS_OF_THIS_PROCESS
     from trackdeg.orchestration.temporary_server import settle
 
     servers = [s for s in SubprocessASGIServer._instances.values() if s.running]
-    if servers:
-        settle()
+    if servers and FLOW_RUNS_OF_THIS_PROCESS:
+        # this process's flow runs only: a run another process left unfinished never settles
+        settle(list(FLOW_RUNS_OF_THIS_PROCESS))
     for server in servers:
         server.stop()
 
@@ -372,7 +374,7 @@ def print_result(result: Any, server: tuple[float, float | None] | None = None) 
     t = result.timings
     rate = result.n_evaluations / t["solve_s"] if t.get("solve_s") else float("nan")
     console.print(escape(f"{result.n_sections} section(s), {result.n_evaluations} evaluation(s), {rate:.1f} per s; "
-                         + ", ".join(f"{k} {v:.2f}" for k, v in t.items())))
+                         + ", ".join(f"{k} {v:.2f}" for k, v in t.items())), soft_wrap=True)  # one line
     if server is not None:
         waited, startup = server
         typer.echo(f"prefect: waited {waited:.2f} s for the temporary server"

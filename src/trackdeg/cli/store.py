@@ -142,8 +142,8 @@ def hotspots_command(
         frame = _store_call(network_hotspots, resolve_db_url(db), top=top, line=line)
     else:
         frame = _store_call(hotspots, resolve_db_url(db), run=run, top=top, line=line)
-    if not as_csv:  # the CSV is the view's columns exactly; the table and JSON add the trend
-        frame = _with_trend(frame, resolve_db_url(db))
+    # the view's columns, then the trend against the previous campaign (table, JSON and CSV)
+    frame = _with_trend(frame, resolve_db_url(db))
     if as_json:
         typer.echo(records_json(frame))
     elif as_csv:
@@ -187,11 +187,19 @@ def report_command(
                                                   "(the HTML map where the profile had no coordinates).",
                                                   show_default=False)] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the files written as JSON.")] = False,
+    urgent: Annotated[float | None, typer.Option("--urgent", help="Score from which a hotspot is urgent "
+                                                 "[J/yr] (the HTML work list); default "
+                                                 "TRACKDEG_URGENT_J_PER_YEAR, else 2e6.",
+                                                 show_default=False)] = None,
+    plan: Annotated[float | None, typer.Option("--plan", help="Score from which a hotspot is planned [J/yr]; "
+                                               "default TRACKDEG_PLAN_J_PER_YEAR, else 1e6.",
+                                               show_default=False)] = None,
 ) -> None:
     """Per line and track: CSV summary and one PNG chart (stiffness and dissipation); with
-    --html one self-contained report.html."""
-    from trackdeg.errors import InputError
+    --html one self-contained report.html (its work list banded as ``trackdeg worklist``)."""
+    from trackdeg.errors import InputError, ParameterError
     from trackdeg.io.settings import get_settings, resolve_db_url
+    from trackdeg.network.campaigns import PriorityThresholds
     from trackdeg.store.report import write_report
 
     settings = get_settings()
@@ -202,9 +210,11 @@ def report_command(
             from trackdeg.io.geometry import read_geometry
 
             lines = read_geometry(geometry)
+        thresholds = PriorityThresholds(urgent if urgent is not None else settings.urgent_j_per_year,
+                                        plan if plan is not None else settings.plan_j_per_year)
         written = _store_call(write_report, resolve_db_url(db), run=run, out_dir=out_dir, html=html,
-                              geometry=lines, band=settings.unchanged_band)
-    except InputError as err:
+                              geometry=lines, band=settings.unchanged_band, thresholds=thresholds)
+    except (InputError, ParameterError) as err:
         raise fail(str(err)) from None
     except OSError as err:
         raise fail(f"cannot write the report into {printable(out_dir)}: {err.strerror or err}") from None

@@ -364,6 +364,12 @@ def store_url(db_url: str | None = None, db_url_secret: str | None = None) -> st
     return value.strip()
 
 
+#: Ids of the ``rank-network`` flow runs whose body ran in this process (what
+#: :func:`trackdeg.cli.run.stop_temporary_server` waits for before it stops the server; a
+#: run another process left unfinished, killed, would never settle).
+FLOW_RUNS_OF_THIS_PROCESS: list[str] = []
+
+
 @flow(name="rank-network", task_runner=LOCAL_TASK_RUNNER, log_prints=False)
 def rank_network(profile: str, operations: str, db_url: str | None = None, out_dir: str = "out",
                  dask_address: str | None = None, mode: str = "idealised", recordings: bool = True,
@@ -423,10 +429,13 @@ def rank_network(profile: str, operations: str, db_url: str | None = None, out_d
     """
     from datetime import date
 
+    from prefect.runtime import flow_run
+
     from trackdeg.errors import SectionError
     from trackdeg.io.settings import get_settings
     from trackdeg.network.detection import DetectionSettings
 
+    FLOW_RUNS_OF_THIS_PROCESS.append(flow_run.id)
     try:
         detection = DetectionSettings(threshold=threshold, half_window=half_window, merge_gap=merge_gap, mode=mode)
         day = date.fromisoformat(measured_on) if measured_on is not None else None

@@ -235,7 +235,8 @@ def drain_client() -> None:
 
 def settle(flow_run_id: Any = None, timeout_s: float = SETTLE_TIMEOUT_S) -> bool:
     """Before a server is stopped: :func:`drain_client`, then wait until the server has
-    recorded the final state of every task run (of ``flow_run_id``, else of every run), then
+    recorded the final state of every task run (of ``flow_run_id``, one id or a list, else of
+    every run), then
     one more event-persister interval. Task-run states reach the server as events, which its
     task-run recorder writes one by one; stopping it while it writes cancels the write ("Error
     flushing 1 events" with a traceback, and the state is lost). Returns False on timeout."""
@@ -252,7 +253,9 @@ def settle(flow_run_id: Any = None, timeout_s: float = SETTLE_TIMEOUT_S) -> bool
     drain_client()
     t0 = time.perf_counter()
     unfinished = [StateType.PENDING, StateType.RUNNING, StateType.SCHEDULED, StateType.PAUSED]
-    flow_filter = FlowRunFilter(id=FlowRunFilterId(any_=[flow_run_id])) if flow_run_id is not None else None
+    if flow_run_id is not None and not isinstance(flow_run_id, list | tuple):
+        flow_run_id = [flow_run_id]
+    flow_filter = FlowRunFilter(id=FlowRunFilterId(any_=list(flow_run_id))) if flow_run_id is not None else None
     settled = False
     with get_client(sync_client=True) as client:
         while time.perf_counter() - t0 < timeout_s:

@@ -10,7 +10,9 @@ severe section, the check and refinement) is :mod:`trackdeg.network.harmonic_gro
 
 from __future__ import annotations
 
+import hashlib
 import warnings
+from collections import OrderedDict
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
@@ -21,7 +23,8 @@ from trackdeg.network.sections import Section
 from trackdeg.network.types import TrackOperations, TrafficClass
 from trackdeg.pipeline import executors
 
-__all__ = ["PIPELINE_SOLVER_SETTINGS", "calibrate_harmonics", "calibrate_job", "pair_jobs"]
+__all__ = ["CALIBRATION_CACHE_SIZE", "PIPELINE_SOLVER_SETTINGS", "calibrate_harmonics", "calibrate_job",
+           "calibration_key", "clear_calibrations", "pair_jobs"]
 
 #: The pipeline's solver settings: the solver's defaults (tolerance 0.5 % on quadrature +
 #: harmonic truncation + period, histories on for the recordings) with automatic harmonics, as
@@ -53,13 +56,48 @@ def calibrate_job(job: tuple[Section, TrafficClass],
         return calibrate_group(job[0], job[1], settings)
 
 
+#: Calibrations kept by this process (:func:`calibrate_harmonics`), at most this many [-]: a
+#: ``trackdeg serve`` process re-ranking an unchanged network night after night, or a session
+#: running several networks, calibrates each group's most severe section once.
+CALIBRATION_CACHE_SIZE = 4096
+_calibrations: OrderedDict[str, GroupHarmonics] = OrderedDict()
+
+
+def calibration_key(job: tuple[Section, TrafficClass], settings: SolverSettings = PIPELINE_SOLVER_SETTINGS) -> str:
+    """SHA-256 of everything a calibration depends on: the whole section and traffic class,
+    the settings and the solver version (:func:`trackdeg.pipeline.steps.canonical`: exact)."""
+    from trackdeg.core import SOLVER_VERSION
+    from trackdeg.pipeline.steps import canonical
+
+    text = f"{canonical(job[0])}\n{canonical(job[1])}\n{canonical(settings)}\n{SOLVER_VERSION}"
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def clear_calibrations() -> None:
+    """Forget this process's calibrations (:data:`CALIBRATION_CACHE_SIZE`)."""
+    _calibrations.clear()
+
+
 def calibrate_harmonics(pairs: Sequence[tuple[Section, TrafficClass]],
                         mapper: Callable[..., Iterable[Any]] | None = None) -> dict[HarmonicsGroupKey, GroupHarmonics]:
     """The sleeper harmonics of every group of ``pairs`` (:func:`~trackdeg.network.harmonic_groups.
     harmonics_group_key`: rail, reference support, sleeper spacing, wheel, speed), each
     calibrated on the group's most severe section (:func:`~trackdeg.network.harmonic_groups.
     worst_jobs`) with automatic harmonics by ``mapper(calibrate_job, jobs)`` (a process pool's or
-    a Dask client's map, as the N1/N3 calibration; default the builtin ``map``)."""
+    a Dask client's map, as the N1/N3 calibration; default the builtin ``map``).
+
+    A calibration this process already made for the very same job (:func:`calibration_key`:
+    section, class, settings, solver version) is reused: the calibration is deterministic (one
+    BLAS thread on every path), so the reused result is the one a fresh calibration gives."""
     worst = worst_jobs(pairs)
-    results = list((mapper or map)(calibrate_job, list(worst.values())))
-    return dict(zip(worst, results, strict=True))
+    keys = {group: calibration_key(job) for group, job in worst.items()}
+    todo = [group for group in worst if keys[group] not in _calibrations]
+    for group, result in zip(todo, (mapper or map)(calibrate_job, [worst[g] for g in todo]), strict=True):
+        _calibrations[keys[group]] = result
+    out = {}
+    for group in worst:
+        _calibrations.move_to_end(keys[group])
+        out[group] = _calibrations[keys[group]]
+    while len(_calibrations) > CALIBRATION_CACHE_SIZE:
+        _calibrations.popitem(last=False)
+    return out

@@ -283,6 +283,18 @@ def _round_speeds() -> None:
                      .values(speed_kmh=rounded_speed_kmh(speed)))
 
 
+def _recount(physical: bool) -> None:
+    """``runs.n_hotspots`` and ``tracks.n_hotspots`` as the writer of this revision stores them:
+    physical hotspots (one ranking row each) or, for 0003, sections (one hotspots row each)."""
+    if physical:
+        op.execute("UPDATE runs SET n_hotspots = (SELECT COUNT(*) FROM rankings r WHERE r.run_id = runs.id)")
+        op.execute("UPDATE tracks SET n_hotspots = (SELECT COUNT(*) FROM rankings r JOIN hotspots h "
+                   "ON h.id = r.hotspot_id WHERE h.track_id = tracks.id)")
+    else:
+        op.execute("UPDATE runs SET n_hotspots = (SELECT COUNT(*) FROM hotspots h WHERE h.run_id = runs.id)")
+        op.execute("UPDATE tracks SET n_hotspots = (SELECT COUNT(*) FROM hotspots h WHERE h.track_id = tracks.id)")
+
+
 def upgrade() -> None:
     """Add the columns, migrate the runs, recreate the views."""
     _drop_views()
@@ -296,6 +308,7 @@ def upgrade() -> None:
     op.add_column("rankings", sa.Column("direction_count", sa.Integer(), nullable=True))
     op.add_column("rankings", sa.Column("worst_direction", sa.String(16), nullable=True))
     _rerank(physical=True)
+    _recount(physical=True)
     _round_speeds()
     op.execute(HOTSPOT_RANKING_SQL)
     op.execute(NETWORK_RANKING_SQL)
@@ -306,6 +319,7 @@ def downgrade() -> None:
     """Rank every section on its own again, drop the columns, restore the views of 0003."""
     _drop_views()
     _rerank(physical=False)
+    _recount(physical=False)
     for table, column in (("rankings", "worst_direction"), ("rankings", "direction_count"),
                           ("hotspots", "coordinates"), ("hotspots", "length_m"), ("hotspots", "chainage_end_m"),
                           ("tracks", "profile_coordinates"), ("runs", "detection"), ("runs", "input_files"),
