@@ -18,9 +18,9 @@ from trackdeg.pipeline import steps as pipeline
 from trackdeg.store import hotspots, runs
 from trackdeg.testing.synthetic import write_network
 
-# 2 km, seed 1: 8 sections, 21 evaluations
-CRASH_KM, CRASH_SEED = 2.0, 1
-#: Solves per evaluate-batch task: 7 batches.
+# 1 km, seed 1: 4 sections, 10 evaluations (each solve at checked harmonics: ~0.3 s)
+CRASH_KM, CRASH_SEED = 1.0, 1
+#: Solves per evaluate-batch task: 4 batches.
 BATCH = 3
 #: Extra seconds per solve in the first (killed) run, so that it is part-way when killed.
 SLOW_SOLVE_S = 0.25
@@ -83,7 +83,7 @@ def test_killed_run_reruns_to_the_same_result_reusing_finished_solves(tmp_path: 
     url = f"sqlite:///{tmp_path / 'store.db'}"
     mapped = pipeline.load_and_map(files["profile"], files["operations"])
     n_jobs = len(pipeline.evaluation_jobs(mapped))
-    assert n_jobs == 21
+    assert n_jobs == 10
     n_batches = -(-n_jobs // BATCH)
 
     first_counter = tmp_path / "first.txt"
@@ -112,7 +112,9 @@ def test_killed_run_reruns_to_the_same_result_reusing_finished_solves(tmp_path: 
     resolved = lines(second_counter)
     # only the batches the killed run had not cached ran again, each solve once (a result file
     # being written at the instant of the kill may be unreadable and its batch run again: + 1)
-    assert BATCH * (n_batches - cached) <= len(resolved) <= BATCH * (n_batches - cached + 1), output
+    sizes = sorted(min(BATCH, n_jobs - i) for i in range(0, n_jobs, BATCH))  # the last batch may be short
+    fewest, most = sum(sizes[:n_batches - cached]), sum(sizes[::-1][:n_batches - cached + 1])
+    assert fewest <= len(resolved) <= most, output
     assert len(set(resolved)) == len(resolved)
     assert BATCH * cached >= done_before_kill - BATCH  # a batch may finish between its count and its cache write
 

@@ -165,11 +165,17 @@ def test_a_process_calibrates_the_same_job_once(sample_run: tuple[str, MappedNet
     again = pipeline_harmonics.calibrate_harmonics(pairs, counting_map)
     assert calls == [len(worst_jobs(pairs)), 0]
     assert again == first == mapped.harmonics
-    # one section moved (a re-survey): its key differs, so its group is calibrated again
+    # a re-surveyed stretch (new chainages, same physics) is the same calibration; another
+    # sleeper spacing or speed is a new one
     section, traffic = next(iter(worst_jobs(pairs).values()))
     h = section.hotspot
     moved = replace(section, hotspot=replace(h, chainage=h.chainage + 1.0, chainage_end=h.chainage_end + 1.0))
     key = pipeline_harmonics.calibration_key
-    assert key((moved, traffic)) != key((section, traffic))
+    assert key((moved, traffic)) == key((section, traffic))
     pipeline_harmonics.calibrate_harmonics([(moved, traffic)], counting_map)
+    assert calls[-1] == 0
+    faster = replace(traffic, speed=traffic.speed * 1.01)
+    respaced = replace(section, track=replace(section.track, sleeper_spacing=section.track.sleeper_spacing * 1.01))
+    assert len({key((section, traffic)), key((section, faster)), key((respaced, traffic))}) == 3
+    pipeline_harmonics.calibrate_harmonics([(section, faster)], counting_map)
     assert calls[-1] == 1

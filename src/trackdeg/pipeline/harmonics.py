@@ -64,12 +64,17 @@ _calibrations: OrderedDict[str, GroupHarmonics] = OrderedDict()
 
 
 def calibration_key(job: tuple[Section, TrafficClass], settings: SolverSettings = PIPELINE_SOLVER_SETTINGS) -> str:
-    """SHA-256 of everything a calibration depends on: the whole section and traffic class,
-    the settings and the solver version (:func:`trackdeg.pipeline.steps.canonical`: exact)."""
+    """SHA-256 of everything a calibration depends on (:func:`~trackdeg.network.harmonic_groups.
+    calibrate_group`): the section's model track, mode and N1/N3, the class's wheel and speed,
+    the settings and the solver version (:func:`trackdeg.pipeline.steps.canonical`: exact). Not
+    the names, sleeper numbers or chainages: a re-surveyed or renamed stretch with the same
+    physics is the same calibration."""
     from trackdeg.core import SOLVER_VERSION
     from trackdeg.pipeline.steps import canonical
 
-    text = f"{canonical(job[0])}\n{canonical(job[1])}\n{canonical(settings)}\n{SOLVER_VERSION}"
+    section, traffic = job
+    physics = (section.track, section.mode, section.n1, section.n3, traffic.wheel, traffic.speed)
+    text = f"{canonical(physics)}\n{canonical(settings)}\n{SOLVER_VERSION}"
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
