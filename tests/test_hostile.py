@@ -455,3 +455,34 @@ def test_section_lengths_out_of_range_are_refused(tmp_path: Path) -> None:
     prof, ops = network(tmp_path)
     err = invoke(["sections", prof, ops, "--n1", "1000000000", "--n3", "2"], 2).output
     assert "n1 and n3 must be >= 0 and at most 5000" in err
+
+
+def test_a_bad_setting_is_one_message_naming_the_variable(tmp_path: Path) -> None:
+    """A TRACKDEG_* variable its setting cannot take: exit 2 naming it and its value, through
+    the console script (``trackdeg.cli.main``), for any command that reads the settings."""
+    import os
+    import subprocess
+    import sys
+
+    for name, value, needle in (("TRACKDEG_URGENT_J_PER_YEAR", "abc", "valid number"),
+                                ("TRACKDEG_UNCHANGED_BAND", "nan", "finite number"),
+                                ("TRACKDEG_PLAN_J_PER_YEAR", "-1", "greater than or equal to 0")):
+        run = subprocess.run([sys.executable, "-c", "from trackdeg.cli import main; main()", "worklist",
+                              "--db", f"sqlite:///{tmp_path / 'none.db'}"], capture_output=True, text=True,
+                             env={**os.environ, name: value}, cwd=tmp_path, timeout=120)
+        assert run.returncode == 2, run.stderr
+        assert f"{name}='{value}'" in run.stderr
+        assert needle in run.stderr
+        assert "Traceback" not in run.stderr
+    assert not (tmp_path / "none.db").exists()
+
+
+def test_deeply_nested_geometry_file_is_an_error(tmp_path: Path) -> None:
+    from trackdeg.errors import InputError
+    from trackdeg.io.geometry import read_geometry
+
+    deep = tmp_path / "deep.geojson"
+    deep.write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(InputError, match="nested too deeply"):
+        read_geometry(deep)
+

@@ -461,8 +461,36 @@ def test_deployment_refuses_what_would_leak_or_fail(monkeypatch: pytest.MonkeyPa
         nightly_deployment(profil="typo.csv")
     with pytest.raises(DeploymentError, match="not a valid cron schedule"):
         plan_deployment("/p", "/o", cron="every night")
-    with pytest.raises(DeploymentError, match="not a database URL"):
+    with pytest.raises(DeploymentError, match="not a valid URL"):
         plan_deployment("/p", "/o", db="no url at all")
+    # checked as the store checks it: a driver or database the store cannot use fails at deploy
+    # time, not every night on the worker
+    with pytest.raises(DeploymentError, match="unsupported driver 'asyncpg'"):
+        plan_deployment("/p", "/o", db="postgresql+asyncpg://u@h/db")
+    with pytest.raises(DeploymentError, match="unsupported database 'mysql'"):
+        plan_deployment("/p", "/o", db="mysql://u@h/x")
+
+
+def test_a_deployment_never_writes_its_store_into_the_workers_temporary_folder(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A process worker runs each flow run in a temporary folder: a relative SQLite path is made
+    absolute at deploy time, and a deployment's run refuses one that reaches it otherwise (the
+    worker's TRACKDEG_DB_URL, or the default sqlite:///trackdeg.db)."""
+    from trackdeg.errors import FlowParameterError
+    from trackdeg.orchestration.deployment import plan_deployment
+    from trackdeg.orchestration.flow import refuse_relative_sqlite
+
+    monkeypatch.chdir(tmp_path)
+    plan = plan_deployment("/p.csv", "/o.csv", db="sqlite:///stores/nightly.db")
+    assert plan.parameters["db_url"] == f"sqlite:///{tmp_path / 'stores' / 'nightly.db'}"
+    monkeypatch.delenv("TRACKDEG_DB_URL", raising=False)
+    with pytest.raises(FlowParameterError, match="relative path"):
+        refuse_relative_sqlite(None)  # the default store
+    with pytest.raises(FlowParameterError, match="relative path"):
+        refuse_relative_sqlite("sqlite:///x.db")
+    monkeypatch.setenv("TRACKDEG_DB_URL", f"sqlite:///{tmp_path / 'abs.db'}")
+    refuse_relative_sqlite(None)
+    refuse_relative_sqlite("postgresql+psycopg://postgres@127.0.0.1/test")
 
 
 def test_cli_deploy_without_prefect_api_url_exits_2(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -263,3 +263,9 @@ class MissingCoordinatesError(TrackdegError, ValueError):
     """A map output (``trackdeg worklist --format geojson``) asked of hotspots without
     coordinates: neither the profile's ``longitude_deg`` / ``latitude_deg`` nor a geometry file
     (``--geometry``) places them. The message says what is needed."""
+
+
+class SettingsError(TrackdegError, ValueError):
+    """A ``TRACKDEG_*`` environment variable holds a value its setting cannot take (not a
+    number, a negative or non-finite threshold); the message names the variable, its value and
+    what is expected. The command line exits 2 with it."""

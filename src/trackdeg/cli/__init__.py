@@ -24,9 +24,14 @@ EXTRA_OF_PACKAGE = {
 def main() -> None:
     """The ``trackdeg`` console script: :data:`app`, with one clear message (exit 2) instead of a
     traceback when a command needs a package of an extra that this install lacks (the solver
-    alone is ``pip install trackdeg``)."""
+    alone is ``pip install trackdeg``) or a ``TRACKDEG_*`` variable holds a value its setting
+    cannot take (:class:`~trackdeg.errors.SettingsError`)."""
+    from trackdeg.errors import SettingsError
+
     try:
         app()
+    except SettingsError as err:  # a TRACKDEG_* variable, read wherever a command needs it
+        raise SystemExit(fail(str(err)).exit_code) from None
     except ModuleNotFoundError as err:
         top = (err.name or "").split(".")[0]
         extra = EXTRA_OF_PACKAGE.get(top)

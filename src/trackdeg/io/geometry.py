@@ -102,6 +102,9 @@ def read_geometry(path: str | Path) -> LineGeometry:
     except (UnicodeDecodeError, json.JSONDecodeError) as err:
         log.add_error(None, None, f"not a GeoJSON (JSON) file: {err}")
         raise InputError.from_logs(log) from None
+    except RecursionError:
+        log.add_error(None, None, "not a GeoJSON file: its JSON is nested too deeply to read")
+        raise InputError.from_logs(log) from None
     if not isinstance(data, dict) or data.get("type") != "FeatureCollection" or not isinstance(
             data.get("features"), list):
         log.add_error(None, "type", "expected a GeoJSON FeatureCollection with a list of features")

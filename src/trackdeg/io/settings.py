@@ -14,9 +14,12 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
+from typing import Annotated
 
+from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from trackdeg.errors import SettingsError
 from trackdeg.network.campaigns import DEFAULT_PLAN_J_PER_YEAR, DEFAULT_UNCHANGED_BAND, DEFAULT_URGENT_J_PER_YEAR
 
 #: The embedded default store: a SQLite file in the working directory, no server needed.
@@ -63,14 +66,29 @@ class Settings(BaseSettings):
     db_busy_timeout_s: float = 30.0
     db_connect_timeout_s: int = 10
     test_pg_url: str | None = None
-    urgent_j_per_year: float = DEFAULT_URGENT_J_PER_YEAR
-    plan_j_per_year: float = DEFAULT_PLAN_J_PER_YEAR
-    unchanged_band: float = DEFAULT_UNCHANGED_BAND
+    urgent_j_per_year: Annotated[float, Field(ge=0, allow_inf_nan=False)] = DEFAULT_URGENT_J_PER_YEAR
+    plan_j_per_year: Annotated[float, Field(ge=0, allow_inf_nan=False)] = DEFAULT_PLAN_J_PER_YEAR
+    unchanged_band: Annotated[float, Field(ge=0, allow_inf_nan=False)] = DEFAULT_UNCHANGED_BAND
 
 
 def get_settings() -> Settings:
-    """The settings as the environment gives them now (read afresh on every call)."""
-    return Settings()
+    """The settings as the environment gives them now (read afresh on every call).
+
+    Raises
+    ------
+    trackdeg.errors.SettingsError
+        A ``TRACKDEG_*`` variable holds a value its setting cannot take (named, with its value).
+    """
+    from pydantic import ValidationError
+
+    try:
+        return Settings()
+    except ValidationError as err:
+        problems = []
+        for e in err.errors():
+            name = "TRACKDEG_" + "_".join(str(part) for part in e["loc"]).upper()
+            problems.append(f"{name}={e.get('input')!r}: {e['msg']}")
+        raise SettingsError("; ".join(problems)) from None
 
 
 def resolve_db_url(cli_value: str | None = None) -> str:

@@ -134,8 +134,10 @@ def plan_deployment(profile: str | Path, operations: str | Path, *, db: str | No
         The measurement files as the worker sees them; relative paths are made absolute
         against the working directory (a process worker runs each flow run in a temporary folder).
     db : str, optional
-        Store URL. With a password it goes into the Secret block ``secret_name``; without one,
-        as the ``db_url`` parameter; ``None``: the worker's ``TRACKDEG_DB_URL``.
+        Store URL, checked as the store checks it (a supported database and driver); a SQLite
+        file by a relative path is made absolute. With a password it goes into the Secret block
+        ``secret_name``; without one, as the ``db_url`` parameter; ``None``: the worker's
+        ``TRACKDEG_DB_URL`` (a run refuses a relative SQLite path there, where it would be lost).
     out : str or Path, optional
         Folder for the recordings (made absolute); default ``/recordings``.
     dask : str, optional
@@ -154,14 +156,18 @@ def plan_deployment(profile: str | Path, operations: str | Path, *, db: str | No
     if not secret_name.strip():
         raise DeploymentError("the Secret block name must not be empty")
     if db is not None:
-        from sqlalchemy.engine import make_url
-        from sqlalchemy.exc import ArgumentError
+        from trackdeg.errors import StoreURLError
+        from trackdeg.store.engine import parse_url
 
         try:
-            make_url(db)
-        except (ArgumentError, ValueError) as exc:
-            raise DeploymentError(f"--db {mask_url(db)}: not a database URL (e.g. "
-                                  "postgresql+psycopg://user:password@host:5432/trackdeg)") from exc
+            parsed = parse_url(db)  # the store's own check: a URL, a supported database and driver
+        except StoreURLError as exc:
+            raise DeploymentError(f"--db: {exc}") from None
+        database = parsed.database or ""
+        if parsed.get_backend_name() == "sqlite" and database and database != ":memory:" \
+                and not Path(database).is_absolute():
+            # a process worker runs each flow run in a temporary folder: pin the file here
+            db = parsed.set(database=str(Path(database).absolute())).render_as_string(hide_password=False)
     secret = db is not None and url_has_password(db)
     parameters = nightly_parameters(
         profile=str(Path(profile).absolute()), operations=str(Path(operations).absolute()),
@@ -279,6 +285,7 @@ class DeployOutcome:
 def deploy(plan: DeploymentPlan, pool: str = WORK_POOL) -> DeployOutcome:
     """Register ``plan`` as ``rank-network/nightly-network-ranking`` on the server at
     ``PREFECT_API_URL`` for the process work pool ``pool`` (created if missing). Idempotent."""
+    import httpx
     from prefect.exceptions import PrefectException
 
     require_api()
@@ -286,7 +293,7 @@ def deploy(plan: DeploymentPlan, pool: str = WORK_POOL) -> DeployOutcome:
         created = ensure_work_pool(pool)
         saved = save_secret(plan)
         deployment_id = nightly_deployment(plan, work_pool_name=pool).apply()
-    except PrefectException as exc:
+    except (PrefectException, httpx.HTTPError) as exc:  # the server refused, or went away
         raise DeploymentError(f"registering {DEPLOYMENT_NAME} on {api_url()} failed: {exc}") from exc
     return DeployOutcome(deployment_id=str(deployment_id), pool=pool, pool_created=created,
                          secret_name=plan.secret_name if saved else None)
@@ -299,8 +306,14 @@ def serve(plan: DeploymentPlan) -> None:
     deployment, so no scheduled run waits for a runner that is gone. Needs ``PREFECT_API_URL``
     like :func:`deploy`: Prefect's temporary local server runs no scheduler ("Cannot schedule
     flows on an ephemeral server"), so a nightly schedule would never fire."""
+    import httpx
+    from prefect.exceptions import PrefectException
+
     require_api()
-    save_secret(plan)
+    try:
+        save_secret(plan)
+    except (PrefectException, httpx.HTTPError) as exc:
+        raise DeploymentError(f"saving the store URL's Secret block on {api_url()} failed: {exc}") from exc
     from prefect.types.entrypoint import EntrypointType
 
     from trackdeg.orchestration.flow import rank_network

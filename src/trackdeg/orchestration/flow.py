@@ -327,6 +327,30 @@ def _report_total(n: int) -> None:
     _report("total", n)
 
 
+def refuse_relative_sqlite(url: str | None) -> None:
+    """:class:`~trackdeg.errors.FlowParameterError` if the store of a deployment's run
+    (``url``, else ``TRACKDEG_DB_URL``, else the default ``sqlite:///trackdeg.db``) is a SQLite
+    file given by a relative path: a process worker runs each flow run in a temporary folder,
+    so the store would be written there and lost when the run ends."""
+    from sqlalchemy.engine import make_url
+    from sqlalchemy.exc import ArgumentError
+
+    from trackdeg.io.settings import mask_url, resolve_db_url
+
+    effective = url or resolve_db_url(None)
+    try:
+        parsed = make_url(effective)
+    except (ArgumentError, ValueError):
+        return  # the store's own check names a bad URL
+    database = parsed.database or ""
+    if parsed.get_backend_name() == "sqlite" and database and database != ":memory:" \
+            and not Path(database).is_absolute():
+        raise FlowParameterError(
+            f"the store {mask_url(effective)} is a SQLite file by a relative path, and a deployment's run works in "
+            "a temporary folder, where it would be lost: give an absolute path (sqlite:////srv/trackdeg/store.db) "
+            "in `trackdeg deploy --db` or TRACKDEG_DB_URL of the worker")
+
+
 def store_url(db_url: str | None = None, db_url_secret: str | None = None) -> str | None:
     """The store URL of a flow run from its parameters (see :func:`rank_network`): ``db_url``
     if given (refused with a password), else the value of the Prefect ``Secret`` block named
@@ -429,7 +453,7 @@ def rank_network(profile: str, operations: str, db_url: str | None = None, out_d
     """
     from datetime import date
 
-    from prefect.runtime import flow_run
+    from prefect.runtime import deployment, flow_run
 
     from trackdeg.errors import SectionError
     from trackdeg.io.settings import get_settings
@@ -442,6 +466,8 @@ def rank_network(profile: str, operations: str, db_url: str | None = None, out_d
     except (SectionError, ValueError, TypeError) as exc:
         raise FlowParameterError(f"rank-network parameters: {exc}") from None
     url = store_url(db_url, db_url_secret)
+    if deployment.id is not None:
+        refuse_relative_sqlite(url)
     dask_address = dask_address or get_settings().dask_address
     return evaluate_network(profile, operations, url, out_dir, recordings=recordings, label=label,
                             on_total=_report_total, runner=flow_runner(dask_address, batch_size),
