@@ -387,11 +387,22 @@ def test_sections_never_crash(work: Path, files: dict[str, Any], as_json: bool, 
                 "profile_name": "[bold red]p.csv", "operations_name": "o.csv"})  # fmt: skip
 def test_run_never_crashes_and_writes_only_its_targets(work: Path, files: dict[str, Any]) -> None:
     """``trackdeg run --no-prefect``: exit 0 or 2, no traceback; on exit 2 the store and
-    ``--out`` are unchanged; on exit 0 only they changed."""
+    ``--out`` are unchanged; on exit 0 only they changed. After a run that stored its (hostile)
+    ids, every command that reads them back — ``hotspots``, ``runs``, ``worklist`` in each
+    format, ``history``, ``compare``, ``report --html`` — keeps the same rules and writes
+    nothing but the report inside ``--out``."""
     paths = write_inputs(work, {files["profile_name"]: files["profile"], files["operations_name"]: files["operations"]})
+    db = f"sqlite:///{work / 'store.db'}"
     args = ["run", str(paths[files["profile_name"]]), str(paths[files["operations_name"]]), "--no-prefect",
-            "--jobs", "1", "--db", f"sqlite:///{work / 'store.db'}", "--out", str(work / "out")]  # fmt: skip
-    invoke_checked(work, args, writes=_store_files)
+            "--jobs", "1", "--db", db, "--out", str(work / "out")]  # fmt: skip
+    if invoke_checked(work, args, writes=_store_files).exit_code != 0:
+        return
+    for read in (["hotspots"], ["hotspots", "--csv"], ["hotspots", "--json"], ["runs"], ["worklist"],
+                 ["worklist", "--format", "json"], ["worklist", "--format", "geojson"], ["history"],
+                 ["history", "--json"], ["compare", "1", "1", "--json"], ["compare", "1", "2"]):
+        invoke_checked(work, [*read, "--db", db], writes=lambda code: set())
+    invoke_checked(work, ["report", "--html", "--db", db, "--out", str(work / "out")],
+                   writes=lambda code: {"out"} if code == 0 else set())
 
 
 @settings(max_examples=60, **FUZZ_SETTINGS)
