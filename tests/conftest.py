@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import os
+import sys
 import tempfile
 import uuid
 from collections.abc import Iterator
@@ -29,6 +30,20 @@ os.environ.pop("TRACKDEG_DB_URL", None)
 
 PG_ENV = "TRACKDEG_TEST_PG_URL"
 PG_SKIP_REASON = f"PostgreSQL tests need {PG_ENV} (e.g. postgresql+psycopg://postgres@127.0.0.1:5432/test)"
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _stop_prefect_temporary_server() -> Iterator[None]:
+    """Stop Prefect's temporary server of this process once, at the end of the session, after it
+    recorded this process's flow runs (:func:`trackdeg.cli.run.stop_temporary_server`), while
+    pytest still captures its log. Once only: a module that stopped it made the next module's
+    flows start another server, and Prefect's event and log workers, still bound to the stopped
+    one, then spent up to 30 s per drain (and ~80 s at interpreter exit) failing to reach it."""
+    yield
+    if "prefect" in sys.modules:  # nothing to stop where no test imported Prefect
+        from trackdeg.cli.run import stop_temporary_server
+
+        stop_temporary_server()
 
 
 @pytest.fixture(scope="session")

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import csv
 import os
-from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -26,15 +25,6 @@ SHIFT_M = 1000.0
 
 #: Columns that differ between two runs of the same inputs by nature (when and how long).
 VOLATILE = {"runs": {"timings", "started_at", "finished_at", "written_at", "write_s", "label"}}
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _stop_temporary_server() -> Iterator[None]:
-    yield
-    from prefect.server.api.server import SubprocessASGIServer
-
-    for server in list(SubprocessASGIServer._instances.values()):
-        server.stop()
 
 
 def shifted_profile(source: Path, target: Path, shift_m: float) -> Path:

@@ -9,7 +9,6 @@ import json
 import os
 import subprocess
 import sys
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -27,16 +26,6 @@ os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "120")
 
 REPO = Path(__file__).resolve().parents[1]
 SMALL_KM, SMALL_SEED = 1.0, 1  # 4 sections, 10 evaluations
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _stop_temporary_server() -> Iterator[None]:
-    """Stop the temporary Prefect server after this module, while pytest still captures its
-    log (at interpreter exit its "Stopping" line hits a closed stream)."""
-    yield
-    from trackdeg.cli.run import stop_temporary_server
-
-    stop_temporary_server()  # sends the last events, then stops it
 
 
 @pytest.fixture(scope="module")
