@@ -447,11 +447,8 @@ def default_lengths(ratios: list[float], speed_m_per_s: float, wheel: Wheel, rai
                     nominal: Support, sleeper_spacing: float) -> tuple[int, int]:
     """N1, N3 [-] from the solver's convergence calibration, cached on a quantised key for
     networks (:func:`trackdeg.network.lengths.network_section_lengths`, imported lazily; §3.2 in [1])."""
-    try:
-        from trackdeg.network.lengths import network_section_lengths
-    except ImportError as err:  # the solver is optional for ingest-only work
-        raise SectionError("N1/N3 need trackdeg.network.lengths.network_section_lengths, which is not "
-                           "available; pass n1 and n3 explicitly") from err
+    from trackdeg.network.lengths import network_section_lengths  # lazily: ingest alone needs no solver
+
     n1, n3 = network_section_lengths(rail, nominal, ratios, wheel, speed_m_per_s,
                                      sleeper_spacing=sleeper_spacing)
     return int(n1), int(n3)

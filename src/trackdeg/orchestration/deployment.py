@@ -157,17 +157,15 @@ def plan_deployment(profile: str | Path, operations: str | Path, *, db: str | No
         raise DeploymentError("the Secret block name must not be empty")
     if db is not None:
         from trackdeg.errors import StoreURLError
-        from trackdeg.store.engine import parse_url
+        from trackdeg.store.engine import is_relative_sqlite_file, parse_url
 
         try:
             parsed = parse_url(db)  # the store's own check: a URL, a supported database and driver
         except StoreURLError as exc:
             raise DeploymentError(f"--db: {exc}") from None
-        database = parsed.database or ""
-        if parsed.get_backend_name() == "sqlite" and database and database != ":memory:" \
-                and not Path(database).is_absolute():
+        if is_relative_sqlite_file(parsed):
             # a process worker runs each flow run in a temporary folder: pin the file here
-            db = parsed.set(database=str(Path(database).absolute())).render_as_string(hide_password=False)
+            db = parsed.set(database=str(Path(parsed.database or "").absolute())).render_as_string(hide_password=False)
     secret = db is not None and url_has_password(db)
     parameters = nightly_parameters(
         profile=str(Path(profile).absolute()), operations=str(Path(operations).absolute()),

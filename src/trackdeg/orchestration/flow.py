@@ -336,15 +336,14 @@ def refuse_relative_sqlite(url: str | None) -> None:
     from sqlalchemy.exc import ArgumentError
 
     from trackdeg.io.settings import mask_url, resolve_db_url
+    from trackdeg.store.engine import is_relative_sqlite_file
 
     effective = url or resolve_db_url(None)
     try:
         parsed = make_url(effective)
     except (ArgumentError, ValueError):
         return  # the store's own check names a bad URL
-    database = parsed.database or ""
-    if parsed.get_backend_name() == "sqlite" and database and database != ":memory:" \
-            and not Path(database).is_absolute():
+    if is_relative_sqlite_file(parsed):
         raise FlowParameterError(
             f"the store {mask_url(effective)} is a SQLite file by a relative path, and a deployment's run works in "
             "a temporary folder, where it would be lost: give an absolute path (sqlite:////srv/trackdeg/store.db) "

@@ -48,6 +48,13 @@ SUPPORTED_DRIVERS: dict[str, tuple[str, ...]] = {"sqlite": ("pysqlite",), "postg
 _URL_EXAMPLES = "sqlite:///trackdeg.db or postgresql+psycopg://user:password@host:5432/dbname"
 
 
+def is_relative_sqlite_file(url: URL) -> bool:
+    """Whether ``url`` is a SQLite file given by a relative path (it then depends on the
+    working directory of whoever opens it; ``:memory:`` is no file)."""
+    database = url.database or ""
+    return url.get_backend_name() == "sqlite" and database not in ("", ":memory:") and not Path(database).is_absolute()
+
+
 def parse_url(url: str | URL | None) -> URL:
     """``url`` as a SQLAlchemy :class:`URL`; :class:`StoreURLError` if it is not one or names
     an unsupported database. ``None`` is the configured store (``TRACKDEG_DB_URL``, else
