@@ -13,7 +13,15 @@ from trackdeg.errors import ParameterError
 from trackdeg.io.problems import ProblemLog
 from trackdeg.io.readers import iter_profile, read_operations, read_profile
 from trackdeg.network.sections import analyse_track
-from trackdeg.testing.synthetic import SPREAD_COV, ZONE_CLASSES, synthesize_network, write_network
+from trackdeg.testing import synthetic
+from trackdeg.testing.synthetic import (
+    PARQUET_ROW_GROUP_ROWS,
+    PROFILE_COLUMNS,
+    SPREAD_COV,
+    ZONE_CLASSES,
+    synthesize_network,
+    write_network,
+)
 from trackdeg.units import N_PER_M_PER_MN_PER_M
 
 SAMPLE = Path(__file__).resolve().parents[1] / "data" / "sample"
@@ -98,3 +106,108 @@ def test_bundled_sample_is_small_valid_and_consistent() -> None:
         if max(h["r"]) <= 0.5:
             assert (h["first_sleeper"], h["last_sleeper"]) in found[(h["line_id"], h["track"])]
     assert set(meta["tracks"]) == set(ops_meta["tracks"])
+
+
+# -- the Parquet profile ---------------------------------------------------------------------
+def row_groups(path: Path) -> list[pd.DataFrame]:
+    import pyarrow.parquet as pq
+
+    pf = pq.ParquetFile(path)
+    return [pf.read_row_group(i).to_pandas() for i in range(pf.num_row_groups)]
+
+
+def test_parquet_profile_holds_the_csv_rows_one_row_group_per_track(tmp_path: Path) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    csv = write_network(tmp_path / "csv", km=6.0, seed=3)
+    par = write_network(tmp_path / "par", km=6.0, seed=3, profile_format="parquet")
+    assert par["profile"].name == "profile.parquet"
+    assert not (tmp_path / "par" / "profile.csv").exists()
+    # operations and truth are the same files whatever the profile's format
+    assert par["operations"].read_bytes() == csv["operations"].read_bytes()
+    assert par["truth"].read_bytes() == csv["truth"].read_bytes()
+    schema = pq.read_schema(par["profile"])
+    assert schema.names == list(PROFILE_COLUMNS)
+    assert [schema.field(c).type for c in PROFILE_COLUMNS] == [pa.string(), pa.string(), pa.int64(),
+                                                               pa.float64(), pa.float64()]
+    assert schema.metadata[b"seed"] == b"3"
+    # one row group per track, in the file order of the CSV
+    groups = row_groups(par["profile"])
+    raw = pd.read_csv(csv["profile"], dtype={"line_id": str, "track": str})
+    keys = list(dict.fromkeys(zip(raw["line_id"], raw["track"], strict=True)))
+    assert len(keys) >= 3
+    assert [(g["line_id"].iloc[0], g["track"].iloc[0]) for g in groups] == keys
+    assert all(g[["line_id", "track"]].nunique().tolist() == [1, 1] for g in groups)
+    # the same rows and values, exactly, through the contract's reader
+    _, ops_meta = read_operations(csv["operations"])
+    data_csv, meta_csv = read_profile(csv["profile"], ops_meta["tracks"])
+    data_par, meta_par = read_profile(par["profile"], ops_meta["tracks"])
+    pd.testing.assert_frame_equal(data_par, data_csv, check_exact=True)
+    assert meta_par["tracks"] == meta_csv["tracks"]
+    assert meta_par["n_rows"] == meta_csv["n_rows"] == len(raw)
+    assert [w.message for w in meta_par["warnings"]] == [w.message for w in meta_csv["warnings"]]
+
+
+def test_a_track_longer_than_a_row_group_is_split(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(synthetic, "PARQUET_ROW_GROUP_ROWS", 1000)
+    paths = write_network(tmp_path, km=4.0, seed=2, profile_format="parquet")
+    groups = row_groups(paths["profile"])
+    sizes = [len(g) for g in groups]
+    assert max(sizes) == 1000 < sum(sizes)
+    assert all(g[["line_id", "track"]].nunique().tolist() == [1, 1] for g in groups)  # never two tracks
+    whole = pd.concat(groups, ignore_index=True)
+    pd.testing.assert_frame_equal(whole, synthesize_network(4.0, seed=2).profile, check_dtype=False)
+    assert detected(paths["profile"]) == detected(write_network(tmp_path / "csv", km=4.0, seed=2)["profile"])
+
+
+def test_write_network_refuses_an_unknown_format(tmp_path: Path) -> None:
+    with pytest.raises(ParameterError, match="profile_format"):
+        write_network(tmp_path / "x", km=1.0, profile_format="xml")
+    assert not (tmp_path / "x").exists()
+
+
+def test_cli_synth_parquet_gives_the_csv_sections(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from trackdeg.cli import app
+
+    runner = CliRunner()
+    for fmt in ("csv", "parquet"):
+        res = runner.invoke(app, ["synth", str(tmp_path / fmt), "--km", "2", "--seed", "5", "--format", fmt])
+        assert res.exit_code == 0, res.output
+        assert sorted(p.name for p in (tmp_path / fmt).iterdir()) == ["operations.csv", f"profile.{fmt}", "truth.json"]
+    default = runner.invoke(app, ["synth", str(tmp_path / "default"), "--km", "2", "--seed", "5"])
+    assert default.exit_code == 0, default.output
+    assert (tmp_path / "default" / "profile.csv").read_bytes() == (tmp_path / "csv" / "profile.csv").read_bytes()
+    bad = runner.invoke(app, ["synth", str(tmp_path / "bad"), "--format", "xml"])
+    assert bad.exit_code == 2
+    assert not (tmp_path / "bad").exists()
+    help_text = runner.invoke(app, ["synth", "--help"], terminal_width=200).output
+    assert "row group per track" in help_text
+    assert f"{PARQUET_ROW_GROUP_ROWS:,}" in help_text
+    sections = {}
+    for fmt in ("csv", "parquet"):
+        res = runner.invoke(app, ["sections", str(tmp_path / fmt / f"profile.{fmt}"),
+                                  str(tmp_path / fmt / "operations.csv"), "--json"])
+        assert res.exit_code == 0, res.output
+        sections[fmt] = json.loads(res.stdout)
+    assert len(sections["csv"]) >= 3
+    assert sections["parquet"] == sections["csv"]
+
+
+def test_parquet_network_gives_the_csv_ranking(tmp_path: Path) -> None:
+    """``evaluate_network`` (what ``trackdeg run --no-prefect`` runs) on the two formats of one
+    network: the same hotspots, ranks and scores, exactly."""
+    from trackdeg.pipeline.orchestrator import evaluate_network
+    from trackdeg.store import hotspots
+
+    stored = {}
+    for fmt in ("csv", "parquet"):
+        files = write_network(tmp_path / fmt, km=1.0, seed=1, profile_format=fmt)
+        url = f"sqlite:///{tmp_path / f'{fmt}.db'}"
+        result = evaluate_network(files["profile"], files["operations"], url, tmp_path / "out", recordings=False)
+        assert result.n_evaluations > 0
+        stored[fmt] = hotspots(url)[["hotspot_key", "rank", "score_J_per_year", "mdd_J"]]
+    assert len(stored["csv"]) >= 2
+    pd.testing.assert_frame_equal(stored["parquet"], stored["csv"], check_exact=True)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Literal
 
 import typer
 
@@ -23,7 +23,7 @@ from trackdeg.network.detection import DEFAULT_HALF_WINDOW, DEFAULT_MERGE_GAP, D
 #: Warnings printed one by one; the rest are counted.
 WARNINGS_SHOWN = 50
 #: The largest synthetic network ``trackdeg synth`` writes [track-km] (10,000 km: ~17 M sleepers,
-#: ~0.7 GB of CSV).
+#: ~0.5 GB of CSV, ~0.27 GB of Parquet).
 SYNTH_MAX_KM = 10_000.0
 
 if TYPE_CHECKING:
@@ -124,13 +124,30 @@ def sections(
     console.print(table)
 
 
+#: ``--format`` of ``trackdeg synth``: the profile's file format.
+SynthFormatOpt = Annotated[Literal["csv", "parquet"], typer.Option(
+    "--format",
+    help="Profile file format: csv (profile.csv) or parquet (profile.parquet: one row group per track, "
+         "at most 1,000,000 rows each, zstd; columns line_id, track: string, sleeper: int64, "
+         "chainage_m, support_stiffness_MN_per_m: float64). operations.csv and truth.json either way.")]
+
+
 @app.command()
 def synth(
-    outdir: Annotated[Path, typer.Argument(help="Folder for profile.csv, operations.csv, truth.json.")],
+    outdir: Annotated[Path, typer.Argument(help="Folder for profile.csv (or profile.parquet), operations.csv, "
+                                                "truth.json.")],
     km: Annotated[float, typer.Option(help="Total track length [km] (all tracks).")] = 5.0,
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+    profile_format: SynthFormatOpt = "csv",
 ) -> None:
-    """Write a synthetic measured network with known injected hotspots."""
+    """Write a synthetic measured network with known injected hotspots.
+
+    The profile is written track by track, so memory stays at one track's rows (a few MB)
+    whatever --km is (10,000 km: ~17 M rows, ~0.5 GB of CSV). --format parquet writes
+    profile.parquet with one Parquet row group per track (a track longer than 1,000,000 rows
+    split into row groups of at most that many rows), in file order line_id, track, sleeper:
+    the same rows and values as profile.csv of the same --km and --seed.
+    """
     from trackdeg.testing.synthetic import write_network
 
     if not (0 < km <= SYNTH_MAX_KM):
@@ -140,7 +157,7 @@ def synth(
     if outdir.exists() and not outdir.is_dir():
         raise fail(f"{printable(outdir)}: is not a directory (give a folder for the network's files)")
     try:
-        paths = write_network(outdir, km, seed)
+        paths = write_network(outdir, km, seed, profile_format=profile_format)
     except ParameterError as exc:
         raise fail(str(exc)) from exc
     except OSError as exc:

@@ -18,18 +18,30 @@ lines. Double-track lines run ``up`` on track 1 and ``down`` on track 2; single-
 ``both``.
 
 :func:`synthesize_network` returns everything in memory; :func:`write_network` writes
-``profile.csv``, ``operations.csv`` and ``truth.json`` track by track (memory stays small for
-10 M rows).
+``profile.csv`` (or ``profile.parquet``), ``operations.csv`` and ``truth.json`` track by track:
+one track's rows are in memory at a time, whatever the network's size (17 M rows for
+10,000 km).
+
+Parquet layout
+--------------
+``profile.parquet`` (``write_network(..., profile_format="parquet")``, ``trackdeg synth --format
+parquet``) holds the profile contract's columns with the types the reader
+(:func:`trackdeg.io.readers.iter_profile`) expects: ``line_id`` and ``track`` strings,
+``sleeper`` int64, ``chainage_m`` and ``support_stiffness_MN_per_m`` float64 (the same values as
+the CSV). It is written by one :class:`pyarrow.parquet.ParquetWriter`, **one row group per
+track** in file order (line_id, track, sleeper), a track longer than
+:data:`PARQUET_ROW_GROUP_ROWS` rows split into row groups of at most that many rows; zstd
+compressed. A reader that takes one row group at a time therefore holds at most one track.
 """
 
 from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
@@ -38,6 +50,9 @@ from scipy.signal import lfilter
 from trackdeg.core.params import NOMINAL_SLEEPER_SPACING
 from trackdeg.errors import ParameterError
 from trackdeg.units import M_PER_KM
+
+if TYPE_CHECKING:
+    import pyarrow as pa
 
 #: Subgrade classes: (name, lowest, highest baseline ballast stiffness [MN/m]).
 ZONE_CLASSES: tuple[tuple[str, float, float], ...] = (
@@ -66,6 +81,16 @@ TRAFFIC = {
     "intercity": (140.0, 900.0, 85.0, 3000.0),
     "high_speed": (300.0, 900.0, 85.0, 2000.0),
 }
+
+#: The formats :func:`write_network` writes the profile in.
+PROFILE_FORMATS = ("csv", "parquet")
+#: The most rows of one Parquet row group [rows]: a track is one row group unless it is longer
+#: (1 M rows: ~600 km of track at 0.6 m, ~40 MB in memory while it is written).
+PARQUET_ROW_GROUP_ROWS = 1_000_000
+#: The Parquet file's compression codec.
+PARQUET_COMPRESSION = "zstd"
+#: The profile columns written, in the contract's order (``docs/INPUT.md``).
+PROFILE_COLUMNS = ("line_id", "track", "sleeper", "chainage_m", "support_stiffness_MN_per_m")
 
 
 @dataclass(frozen=True)
@@ -244,19 +269,92 @@ def synthesize_network(km: float, seed: int = 0) -> SyntheticNetwork:
                             _truth(km, seed, truths))
 
 
-def write_network(outdir: str | Path, km: float, seed: int = 0) -> dict[str, Path]:
-    """Write ``profile.csv``, ``operations.csv`` and ``truth.json`` of a synthetic network of
-    ``km`` track-kilometres into ``outdir`` (created), one track at a time."""
-    out = Path(outdir)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = {"profile": out / "profile.csv", "operations": out / "operations.csv",
-             "truth": out / "truth.json"}
-    tracks, per_track = _generate(km, seed)
-    truths = []
-    with paths["profile"].open("w", encoding="utf-8", newline="") as f:
+def profile_schema(km: float | None = None, seed: int | None = None) -> pa.Schema:
+    """The Arrow schema of ``profile.parquet``: :data:`PROFILE_COLUMNS` as string, string, int64,
+    float64 [m], float64 [MN/m], none nullable; with ``km`` [km] and ``seed``, the file's
+    key-value metadata names the generator and both (pyarrow is imported here, lazily)."""
+    import pyarrow as pa
+
+    fields = [pa.field("line_id", pa.string(), nullable=False), pa.field("track", pa.string(), nullable=False),
+              pa.field("sleeper", pa.int64(), nullable=False),
+              pa.field("chainage_m", pa.float64(), nullable=False),
+              pa.field("support_stiffness_MN_per_m", pa.float64(), nullable=False)]
+    metadata = None
+    if km is not None and seed is not None:
+        metadata = {"generator": "trackdeg.testing.synthetic v1", "km": repr(float(km)), "seed": str(int(seed))}
+    return pa.schema(fields, metadata=metadata)
+
+
+def _write_profile_csv(path: Path, per_track: Iterable[tuple[pd.DataFrame, dict[str, Any]]],
+                       truths: list[dict[str, Any]]) -> None:
+    """Append each track's rows to ``path`` (CSV, header once) as it is generated."""
+    with path.open("w", encoding="utf-8", newline="") as f:
         for k, (prof, truth) in enumerate(per_track):
             prof.to_csv(f, index=False, header=k == 0, lineterminator="\n")
             truths.append(truth)
+
+
+def _write_profile_parquet(path: Path, per_track: Iterable[tuple[pd.DataFrame, dict[str, Any]]],
+                           truths: list[dict[str, Any]], schema: pa.Schema) -> None:
+    """Write each track's rows to ``path`` as it is generated: one row group per track (at most
+    :data:`PARQUET_ROW_GROUP_ROWS` rows each), through one ``ParquetWriter``."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    with pq.ParquetWriter(path, schema, compression=PARQUET_COMPRESSION) as writer:
+        for prof, truth in per_track:
+            n = len(prof)
+            table = pa.table({
+                "line_id": pa.array(np.full(n, str(prof["line_id"].iloc[0]), dtype=object), pa.string()),
+                "track": pa.array(np.full(n, str(prof["track"].iloc[0]), dtype=object), pa.string()),
+                "sleeper": pa.array(prof["sleeper"].to_numpy(dtype=np.int64), pa.int64()),
+                "chainage_m": pa.array(prof["chainage_m"].to_numpy(dtype=np.float64), pa.float64()),
+                "support_stiffness_MN_per_m": pa.array(
+                    prof["support_stiffness_MN_per_m"].to_numpy(dtype=np.float64), pa.float64()),
+            }, schema=schema)
+            writer.write_table(table, row_group_size=PARQUET_ROW_GROUP_ROWS)
+            truths.append(truth)
+
+
+def write_network(outdir: str | Path, km: float, seed: int = 0, *, profile_format: str = "csv") -> dict[str, Path]:
+    """Write a synthetic network of ``km`` track-kilometres into ``outdir`` (created), one track
+    at a time.
+
+    Parameters
+    ----------
+    outdir : str or Path
+        Folder for the files (created with its parents if missing; files of the same names in it
+        are replaced).
+    km : float
+        Total track length [km] (sum over all tracks).
+    seed : int
+        Random seed: the same ``km`` and ``seed`` give the same network in either format.
+    profile_format : {"csv", "parquet"}
+        ``profile.csv`` or ``profile.parquet`` (the layout: the module docstring). Either way
+        memory holds one track's rows at a time.
+
+    Returns
+    -------
+    dict
+        ``profile``, ``operations`` (``operations.csv``) and ``truth`` (``truth.json``) -> path.
+
+    Raises
+    ------
+    trackdeg.errors.ParameterError
+        For a ``km`` that is not a finite number > 0, or an unknown ``profile_format``.
+    """
+    if profile_format not in PROFILE_FORMATS:
+        raise ParameterError("profile_format", f"must be one of {', '.join(PROFILE_FORMATS)}, got {profile_format!r}")
+    tracks, per_track = _generate(km, seed)  # checks km before anything is created
+    out = Path(outdir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"profile": out / f"profile.{profile_format}", "operations": out / "operations.csv",
+             "truth": out / "truth.json"}
+    truths: list[dict[str, Any]] = []
+    if profile_format == "parquet":
+        _write_profile_parquet(paths["profile"], per_track, truths, profile_schema(km, seed))
+    else:
+        _write_profile_csv(paths["profile"], per_track, truths)
     _operations(tracks).to_csv(paths["operations"], index=False, lineterminator="\n")
     paths["truth"].write_text(json.dumps(_truth(km, seed, truths), indent=1) + "\n", encoding="utf-8")
     return paths
