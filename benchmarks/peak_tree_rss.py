@@ -24,7 +24,7 @@ import time
 import psutil
 
 
-def _sample(procs: list[psutil.Process]) -> tuple[int, int, int, str]:
+def sample(procs: list[psutil.Process]) -> tuple[int, int, int, str]:
     """Summed RSS, summed PSS (RSS where PSS is unavailable), largest RSS and its command."""
     rss = pss = top = 0
     top_cmd = ""
@@ -46,7 +46,7 @@ def main() -> None:
     peak_one_cmd = ""
     while proc.poll() is None:
         with contextlib.suppress(psutil.Error):
-            rss, pss, one, one_cmd = _sample([root, *root.children(recursive=True)])
+            rss, pss, one, one_cmd = sample([root, *root.children(recursive=True)])
             peak_rss, peak_pss = max(peak_rss, rss), max(peak_pss, pss)
             if one > peak_one:
                 peak_one, peak_one_cmd = one, one_cmd

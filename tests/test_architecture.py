@@ -27,6 +27,7 @@ LAYERS: dict[str, int] = {
     "trackdeg.units": 0,
     "trackdeg._deprecated": 0,
     "trackdeg._lazy": 0,
+    "trackdeg._iterables": 0,
     "trackdeg.core": 1,
     "trackdeg.network": 2,
     "trackdeg.io": 3,

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from trackdeg.pipeline import jobs as run_jobs
 from trackdeg.pipeline import orchestrator, steps
 
 # Prefect's default 20 s for the temporary server's first start times out on a busy machine
@@ -63,7 +64,7 @@ def store_dump(url: str) -> dict[str, list[tuple[Any, ...]]]:
 
 def test_key_covers_positions_sleepers_and_everything_else() -> None:
     mapped = steps.load_and_map(SAMPLE / "profile.csv", SAMPLE / "operations.csv")
-    section, traffic, _ = steps.evaluation_jobs(mapped)[0]
+    section, traffic, _ = run_jobs.evaluation_jobs(mapped)[0]
     key = steps.evaluation_cache_key(section, traffic)
     h = section.hotspot
     changed = {
@@ -145,7 +146,7 @@ def test_where_a_solve_runs_does_not_change_its_result() -> None:
     from threadpoolctl import threadpool_limits
 
     mapped = steps.load_and_map(SAMPLE / "profile.csv", SAMPLE / "operations.csv")
-    jobs = steps.evaluation_jobs(mapped)[:4]
+    jobs = run_jobs.evaluation_jobs(mapped)[:4]
     with threadpool_limits(2):  # as a caller's process may be
         serial = steps.solve_all(jobs, n_jobs=1)
     pooled = steps.solve_all(jobs, n_jobs=2)

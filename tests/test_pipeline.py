@@ -19,6 +19,7 @@ from trackdeg.core import solve
 from trackdeg.errors import ParameterError
 from trackdeg.network.evaluation import Evaluation
 from trackdeg.pipeline import executors, orchestrator, steps
+from trackdeg.pipeline import jobs as run_jobs
 from trackdeg.store import hotspots, runs
 from trackdeg.testing.synthetic import write_network
 
@@ -50,7 +51,7 @@ def test_every_section_and_class_is_evaluated_and_ranked(network: dict[str, Path
                                                          local_run: tuple[str, Path, object]) -> None:
     url, _, result = local_run
     mapped = steps.load_and_map(network["profile"], network["operations"])
-    jobs = steps.evaluation_jobs(mapped)
+    jobs = run_jobs.evaluation_jobs(mapped)
     assert result.n_evaluations == len(jobs) == 10
     assert result.n_sections == len(mapped.sections) == 4
     frame = hotspots(url)
@@ -100,7 +101,7 @@ def test_recordings_are_written_and_match_the_store(local_run: tuple[str, Path, 
 
 def test_evaluate_section_is_pure_and_picklable(network: dict[str, Path]) -> None:
     mapped = steps.load_and_map(network["profile"], network["operations"])
-    section, traffic, _ = steps.evaluation_jobs(mapped)[0]
+    section, traffic, _ = run_jobs.evaluation_jobs(mapped)[0]
     a = steps.evaluate_section(section, traffic)
     b = pickle.loads(pickle.dumps(steps.evaluate_section(*pickle.loads(pickle.dumps((section, traffic))))))
     assert replace(a, solve_s=0.0) == replace(b, solve_s=0.0)
@@ -183,7 +184,7 @@ def test_one_pass_mapping_gives_the_sections_of_a_second_pass(network: dict[str,
     one = steps.load_and_map(network["profile"], network["operations"], mapper=map)
     two = map_network(network["profile"], network["operations"])  # the calibrations are cached now
     assert len(one.sections) == len(two.sections) > 0
-    _, traffic, _ = steps.evaluation_jobs(one)[0]
+    _, traffic, _ = run_jobs.evaluation_jobs(one)[0]
     for a, b in zip(one.sections, two.sections, strict=True):
         assert (a.key, a.direction, a.n1, a.n3) == (b.key, b.direction, b.n1, b.n3)
         assert steps.evaluation_cache_key(a, traffic) == steps.evaluation_cache_key(b, traffic)
@@ -219,39 +220,13 @@ def test_dask_mapper_keeps_the_order_over_uneven_batches() -> None:
         executors.dask_mapper("tcp://127.0.0.1:1", batch_size=0)
 
 
-def test_mcap_falls_back_to_this_process_when_the_cluster_fails(network: dict[str, Path], tmp_path: Path,
-                                                                monkeypatch: pytest.MonkeyPatch) -> None:
-    from distributed import Client, LocalCluster
-
-    from trackdeg.io.recordings import read_mcap
-
-    url = f"sqlite:///{tmp_path / 'store.db'}"
-    reference = orchestrator.evaluate_network(network["profile"], network["operations"], url, tmp_path / "ref")
-
-    def broken(*records: object) -> bytes:
-        raise OSError("worker lost")
-
-    monkeypatch.setattr(steps, "mcap_bytes", broken)  # in-process workers run the patched function
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster, \
-            Client(cluster) as client, pytest.warns(RuntimeWarning, match="worker lost"):
-        again = orchestrator.evaluate_network(network["profile"], network["operations"], url, tmp_path / "out",
-                                          dask_address=client)
-    assert not again.created  # the same run, found in the store
-    got, want = read_mcap(again.recordings.mcap), read_mcap(reference.recordings.mcap)
-    assert got.keys() == want.keys()
-    for topic in want.keys() - {"/run/summary"}:
-        assert got[topic] == want[topic], topic
-    stem = f"run-{again.run_id}-{again.run_key[:8]}"
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [f"{stem}.mcap", f"{stem}.rrd"]
-
-
 def test_cache_key_is_a_content_key(network: dict[str, Path]) -> None:
     mapped = steps.load_and_map(network["profile"], network["operations"])
-    jobs = steps.evaluation_jobs(mapped)
+    jobs = run_jobs.evaluation_jobs(mapped)
     keys = [steps.evaluation_cache_key(s, t, group=g) for s, t, g in jobs]
     assert len(set(keys)) == len(keys)
     again = steps.load_and_map(network["profile"], network["operations"])
-    assert keys == [steps.evaluation_cache_key(s, t, group=g) for s, t, g in steps.evaluation_jobs(again)]
+    assert keys == [steps.evaluation_cache_key(s, t, group=g) for s, t, g in run_jobs.evaluation_jobs(again)]
     s, t, g = jobs[0]
     assert g is not None
     assert steps.evaluation_cache_key(s, replace(t, speed=t.speed * 1.01), group=g) != keys[0]
@@ -291,7 +266,7 @@ def test_a_failing_store_write_leaves_no_recordings(network: dict[str, Path], tm
 def test_dask_cluster_gives_the_same_ranking(network: dict[str, Path], local_run: tuple[str, Path, object],
                                              tmp_path: Path) -> None:
     """Two Dask worker processes (one thread each) solve what one local process solved; the
-    MCAP file, written on a worker there, holds the same messages."""
+    recordings (written in this process from the spilled evaluations) hold the same messages."""
     from dask.utils import key_split
     from distributed import Client, LocalCluster, get_task_stream
 
@@ -305,7 +280,7 @@ def test_dask_cluster_gives_the_same_ranking(network: dict[str, Path], local_run
                                            dask_address=client)
         assert len(client.scheduler_info()["workers"]) == 2
     ran = {key_split(t["key"]) for t in tasks.data}  # (the calibrations are cached here already)
-    assert {"solve_jobs", "mcap_bytes"} <= ran, ran  # key_split drops the leading "_"
+    assert "solve_jobs" in ran, ran  # key_split drops the leading "_"; the recordings are written here
     assert result.run_key == reference.run_key
     assert ranking_of(dask_url) == ranking_of(url)
     got, want = read_mcap(result.recordings.mcap), read_mcap(reference.recordings.mcap)
@@ -321,7 +296,7 @@ def test_too_short_section_is_lengthened_for_its_class(network: dict[str, Path])
     lengthens them for the class it solves, and the outcome is converged with its own, longer
     sleeper list."""
     mapped = steps.load_and_map(network["profile"], network["operations"], n1=2, n3=3)
-    jobs = steps.evaluation_jobs(mapped)
+    jobs = run_jobs.evaluation_jobs(mapped)
     section, traffic, group = max(jobs, key=lambda j: j[1].speed)
     short = section.track.n_supports
     out = steps.evaluate_section(section, traffic, group=group)

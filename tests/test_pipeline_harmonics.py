@@ -20,6 +20,7 @@ from trackdeg.network.harmonic_groups import (
     section_severity,
     worst_jobs,
 )
+from trackdeg.pipeline import jobs as run_jobs
 from trackdeg.pipeline import orchestrator, steps
 from trackdeg.pipeline.harmonics import calibrate_job
 from trackdeg.pipeline.results import MappedNetwork
@@ -54,14 +55,14 @@ def test_calibration_picks_nh_per_group_on_its_worst_section(sample_run: tuple[s
         assert group.truncation_estimate >= 0.0
         # the calibration is the automatic choice on the worst section (the solver's own)
         assert group == calibrate_job((section, traffic))
-    for s, t, g in steps.evaluation_jobs(mapped):
+    for s, t, g in run_jobs.evaluation_jobs(mapped):
         assert g is mapped.harmonics[harmonics_group_key(s, t)]
 
 
 def test_stored_evaluations_carry_nh_and_error_within_tolerance_or_flagged(
         sample_run: tuple[str, MappedNetwork]) -> None:
     url, mapped = sample_run
-    jobs = {(s.key, t.name): g for s, t, g in steps.evaluation_jobs(mapped)}
+    jobs = {(s.key, t.name): g for s, t, g in run_jobs.evaluation_jobs(mapped)}
     frame = evaluations(url)
     assert len(frame) == len(jobs) == 30
     for row in frame.to_dict(orient="records"):
@@ -100,7 +101,8 @@ def test_a_group_nh_too_low_for_a_section_is_refined_for_that_section(
     _, mapped = sample_run
     # a section whose group needs three or more harmonics, handed a group of nh = 1 whose
     # measured pair estimate exceeds the tolerance (what a too-low calibration looks like)
-    section, traffic, group = next(j for j in steps.evaluation_jobs(mapped) if j[2] is not None and j[2].harmonics >= 3)
+    section, traffic, group = next(j for j in run_jobs.evaluation_jobs(mapped)
+                                   if j[2] is not None and j[2].harmonics >= 3)
     assert group is not None
     too_low = GroupHarmonics(1, 2.0 * TOL)
     with pytest.warns(ConvergenceWarning, match="supplied by the caller"):  # the pinned pass fails its check

@@ -383,17 +383,18 @@ def check_section_keys(sections: Iterable[Section]) -> None:
     keys cut to :data:`SECTION_KEY_MAX_LENGTH` whose digests collide, or for sections built
     twice): the check before anything is solved, naming both sections' lines, tracks,
     sleepers and profile rows."""
-    seen: dict[str, Section] = {}
+    seen: dict[str, tuple[str, str, int, int, str, object]] = {}  # key -> where (not the section: memory)
     for sec in sections:
-        other = seen.setdefault(sec.key, sec)
-        if other is sec:
+        h = sec.hotspot
+        where = (h.line_id, h.track, h.first_sleeper, h.last_sleeper, sec.direction, h.rows[0] if h.rows else "?")
+        other = seen.setdefault(sec.key, where)
+        if other is where:
             continue
-        a, b = other.hotspot, sec.hotspot
         raise SectionError(
-            f"two sections have the key {sec.key!r}: line {a.line_id!r} track {a.track!r} sleepers "
-            f"{a.first_sleeper}-{a.last_sleeper} ({other.direction}, profile row {a.rows[0] if a.rows else '?'}) "
-            f"and line {b.line_id!r} track {b.track!r} sleepers {b.first_sleeper}-{b.last_sleeper} "
-            f"({sec.direction}, profile row {b.rows[0] if b.rows else '?'}); rename one of the tracks"
+            f"two sections have the key {sec.key!r}: line {other[0]!r} track {other[1]!r} sleepers "
+            f"{other[2]}-{other[3]} ({other[4]}, profile row {other[5]}) "
+            f"and line {where[0]!r} track {where[1]!r} sleepers {where[2]}-{where[3]} "
+            f"({where[4]}, profile row {where[5]}); rename one of the tracks"
         )
 
 

@@ -175,16 +175,13 @@ def store_task(db_url: str | None, inputs: StoreInputs, ranking: Sequence[Hotspo
 
 
 @task(name="recordings", cache_policy=NO_CACHE)
-def recordings_task(mapped: MappedNetwork, evaluations: list[Evaluation], inputs: StoreInputs,
-                    ranking: Sequence[HotspotScore], outcome: Any, out_dir: str, db_url: str | None,
-                    dask_address: str | None = None) -> RecordingPaths:
+def recordings_task(mapped: MappedNetwork, evaluations: Sequence[Evaluation], inputs: StoreInputs,
+                    ranking: Sequence[HotspotScore], outcome: Any, out_dir: str, db_url: str | None) -> RecordingPaths:
     """Write ``run-<id>-<key8>.mcap`` / ``.rrd`` into a staging folder inside ``out_dir``, then
-    rename them into ``out_dir``
-    (:func:`trackdeg.pipeline.steps.record_run`; with ``dask_address``, the MCAP file is written
-    on a worker of that cluster meanwhile)."""
+    rename them into ``out_dir`` (:func:`trackdeg.pipeline.steps.record_run`, streaming from
+    the run's spilled evaluations, in the flow's process)."""
     t0 = time.perf_counter()
-    paths = steps.record_run(mapped, evaluations, inputs, ranking, outcome, out_dir, db_url,
-                             dask_address=dask_address)
+    paths = steps.record_run(mapped, evaluations, inputs, ranking, outcome, out_dir, db_url)
     get_run_logger().info("recordings %s, %s in %.2f s", paths.mcap, paths.rrd, time.perf_counter() - t0)
     return paths
 
@@ -314,8 +311,8 @@ def flow_runner(dask_address: str | None = None, batch_size: int | None = None) 
     def record_step(mapped: MappedNetwork, evaluations: Sequence[Evaluation], inputs: StoreInputs,
                     ranking: Sequence[HotspotScore], outcome: Any, out_dir: str | Path,
                     db_url: str | None) -> RecordingPaths:
-        return recordings_task(quoted(mapped), quoted(list(evaluations)), quoted(inputs), quoted(ranking),
-                               quoted(outcome), str(Path(out_dir)), quoted(db_url), dask_address)
+        return recordings_task(quoted(mapped), quoted(evaluations), quoted(inputs), quoted(ranking),
+                               quoted(outcome), str(Path(out_dir)), quoted(db_url))
 
     def report_step(result: NetworkResult) -> Any:
         return artifact_task(quoted(result))

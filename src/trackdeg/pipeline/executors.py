@@ -10,7 +10,7 @@ or a solve is. Three executors:
   :func:`pool_map`): one per process, shared by the Prefect flow's task threads (forking a
   multi-threaded process is not safe), released after a run's solves
   (:func:`release_local_pool`);
-- a Dask cluster (:func:`dask_mapper`, :func:`dask_map_batches`, :func:`dask_background`),
+- a Dask cluster (:func:`dask_mapper`, :func:`dask_map_batches`),
   given by address or as a ``distributed.Client``.
 
 Every worker process runs :func:`init_worker`: one BLAS thread, and the allocator thresholds
@@ -58,7 +58,6 @@ import ctypes.util
 import functools
 import multiprocessing
 import os
-import pickle
 import sys
 import threading
 import uuid
@@ -401,30 +400,3 @@ def dask_map_batches(batch_func: Callable[[list[T]], list[R]], items: Sequence[T
         finally:
             client.cancel(futures)  # on an error, the rest of the run's work is not wanted either
     return [r for batch in out if batch is not None for r in batch]
-
-
-def call_pickled(func: Callable[..., R], payload: bytes) -> R:
-    """``func(*pickle.loads(payload))`` (on a Dask worker, for :func:`dask_background`)."""
-    return func(*pickle.loads(payload))
-
-
-@contextmanager
-def dask_background(address: Any, func: Callable[..., R], *args: Any) -> Iterator[Callable[[], R]]:
-    """Run ``func(*args)`` on a worker of a Dask cluster while the ``with`` body runs here.
-
-    Yields ``result()``, which waits for the worker and returns ``func``'s value (or raises its
-    error: a lost worker, a broken connection). The arguments travel as one pickled blob,
-    scattered as one piece: Dask's own serialisation frames each of many small arrays (the
-    recordings' records: 0.40-0.56 s for the 100 km network, 0.05-0.19 s as one blob). The task
-    is named after ``func``; it is cancelled when the body ends.
-    """
-    with dask_client(address) as client:
-        blob = pickle.dumps(args, protocol=pickle.HIGHEST_PROTOCOL)
-        (data,) = client.scatter([blob], hash=False)
-        del blob
-        name = getattr(func, "__name__", "call")
-        future = client.submit(call_pickled, func, data, key=f"{name}-{uuid.uuid4().hex}", pure=False)
-        try:
-            yield future.result
-        finally:
-            client.cancel([future, data])

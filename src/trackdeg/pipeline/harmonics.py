@@ -13,7 +13,7 @@ from __future__ import annotations
 import hashlib
 import warnings
 from collections import OrderedDict
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
 from trackdeg.core import SolverSettings
@@ -24,7 +24,7 @@ from trackdeg.network.types import TrackOperations, TrafficClass
 from trackdeg.pipeline import executors
 
 __all__ = ["CALIBRATION_CACHE_SIZE", "PIPELINE_SOLVER_SETTINGS", "calibrate_harmonics", "calibrate_job",
-           "calibration_key", "clear_calibrations", "pair_jobs"]
+           "calibration_key", "clear_calibrations", "iter_pair_jobs", "pair_jobs"]
 
 #: The pipeline's solver settings: the solver's defaults (tolerance 0.5 % on quadrature +
 #: harmonic truncation + period, histories on for the recordings) with automatic harmonics, as
@@ -34,15 +34,21 @@ __all__ = ["CALIBRATION_CACHE_SIZE", "PIPELINE_SOLVER_SETTINGS", "calibrate_harm
 PIPELINE_SOLVER_SETTINGS = SolverSettings()
 
 
-def pair_jobs(sections: Iterable[Section],
-              operations: dict[tuple[str, str], TrackOperations]) -> list[tuple[Section, TrafficClass]]:
+def iter_pair_jobs(sections: Iterable[Section],
+                   operations: dict[tuple[str, str], TrackOperations]) -> Iterator[tuple[Section, TrafficClass]]:
     """Every (section, traffic class) pair: each section under every class that runs on its
-    track, in section order then the operations file's class order."""
-    pairs: list[tuple[Section, TrafficClass]] = []
+    track, in section order then the operations file's class order, one at a time (a spilled
+    run's sections are unpickled as the pairs stream past)."""
     for section in sections:
         ops = operations.get((section.hotspot.line_id, section.hotspot.track))
-        pairs.extend((section, traffic) for traffic in (ops.traffic if ops is not None else ()))
-    return pairs
+        for traffic in ops.traffic if ops is not None else ():
+            yield section, traffic
+
+
+def pair_jobs(sections: Iterable[Section],
+              operations: dict[tuple[str, str], TrackOperations]) -> list[tuple[Section, TrafficClass]]:
+    """:func:`iter_pair_jobs` as a list."""
+    return list(iter_pair_jobs(sections, operations))
 
 
 def calibrate_job(job: tuple[Section, TrafficClass],
@@ -83,7 +89,7 @@ def clear_calibrations() -> None:
     _calibrations.clear()
 
 
-def calibrate_harmonics(pairs: Sequence[tuple[Section, TrafficClass]],
+def calibrate_harmonics(pairs: Iterable[tuple[Section, TrafficClass]],
                         mapper: Callable[..., Iterable[Any]] | None = None) -> dict[HarmonicsGroupKey, GroupHarmonics]:
     """The sleeper harmonics of every group of ``pairs`` (:func:`~trackdeg.network.harmonic_groups.
     harmonics_group_key`: rail, reference support, sleeper spacing, wheel, speed), each

@@ -10,7 +10,7 @@ written). Peak memory: one chunk + one track + the sections found.
 from __future__ import annotations
 
 import io
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -32,6 +32,7 @@ from trackdeg.network.sections import (
     track_directions,
 )
 from trackdeg.network.types import TrackOperations, TrackProfile
+from trackdeg.pipeline.spill import Spill
 
 
 @dataclass(frozen=True)
@@ -41,8 +42,9 @@ class NetworkMap:
     Attributes
     ----------
     summaries : list of TrackSummary
-    sections : list of Section
-        One per hotspot and direction of travel, for the track's fastest traffic class.
+    sections : sequence of Section
+        One per hotspot and direction of travel, for the track's fastest traffic class (a
+        list, or a :class:`~trackdeg.pipeline.spill.Spill` for a spilled run).
     operations : dict
         (line_id, track) -> TrackOperations.
     warnings : list of Problem
@@ -52,7 +54,7 @@ class NetworkMap:
     """
 
     summaries: list[TrackSummary]
-    sections: list[Section]
+    sections: Sequence[Section]
     operations: dict[tuple[str, str], TrackOperations]
     warnings: list[Problem] = field(default_factory=list)
     n_rows: int = 0
@@ -106,13 +108,16 @@ def map_network(
     lengths: LengthsFunction | None = None,
     chunk_rows: int = DEFAULT_CHUNK_ROWS,
     on_track: Callable[[TrackProfile, TrackAnalysis, TrackOperations | None], None] | None = None,
+    spill_dir: str | Path | None = None,
 ) -> NetworkMap:
     """Validate both files and map every track's hotspots to sections.
 
     N1/N3 are ``n1``/``n3`` if given, else ``lengths(...)`` (default: the solver's
     calibration) for the fastest traffic class of each track. ``on_track(track, analysis,
     operations)`` is called for every track of clean files, as it streams past (what a caller
-    wants kept of the whole profile, without a second pass). Raises
+    wants kept of the whole profile, without a second pass). With ``spill_dir`` the sections
+    go into a :class:`~trackdeg.pipeline.spill.Spill` there as they are built (memory flat in
+    the network's size), else into a list. Raises
     :class:`~trackdeg.io.problems.InputError` with the problems of both files.
     """
     ops_path = Path(operations_path)
@@ -123,7 +128,7 @@ def map_network(
     prof_log = ProblemLog(str(profile_path))
     meta: dict[str, Any] = {}
     summaries: list[TrackSummary] = []
-    sections: list[Section] = []
+    sections: list[Section] | Spill[Section] = [] if spill_dir is None else Spill(spill_dir, "sections")
     cross = operations if ops_log.ok else None
     builder = SectionBuilder(mode=mode, n1=n1, n3=n3, lengths=lengths)
     for track in iter_profile(profile_path, cross, log=prof_log, chunk_rows=chunk_rows, meta=meta):

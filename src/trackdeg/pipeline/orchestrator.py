@@ -29,8 +29,10 @@ from trackdeg.network.detection import DetectionSettings
 from trackdeg.network.evaluation import Evaluation
 from trackdeg.network.ranking import HotspotScore
 from trackdeg.pipeline import executors, preflight, steps
+from trackdeg.pipeline import jobs as run_jobs
 from trackdeg.pipeline.campaign import campaign_date
 from trackdeg.pipeline.results import Job, MappedNetwork, NetworkResult, RecordingPaths, StoreInputs
+from trackdeg.pipeline.spill import Spill, SpillFolder
 
 if TYPE_CHECKING:
     from trackdeg.store import RunOutcome
@@ -96,15 +98,14 @@ def local_runner(*, jobs: int = 1, dask_address: str | Any | None = None,
     """The steps called directly in this process: the N1/N3 calibrations over the shared pool
     of ``jobs`` processes and the solves over ``jobs`` forked processes
     (:func:`trackdeg.pipeline.steps.solve_all`), or both on the Dask cluster at
-    ``dask_address`` (an address or a ``distributed.Client``), which then also writes the MCAP
-    file (:func:`trackdeg.pipeline.steps.build_recordings`). ``progress(n_done_now)`` after
+    ``dask_address`` (an address or a ``distributed.Client``). ``progress(n_done_now)`` after
     each solve (or batch of solves)."""
     mapper = executors.dask_mapper(dask_address) if dask_address is not None else executors.local_mapper(jobs)
     return Runner(
         map=functools.partial(_load_and_map, mapper=mapper),
         solve=functools.partial(steps.solve_all, n_jobs=jobs, dask_address=dask_address, progress=progress),
         store=steps.write_store,
-        record=functools.partial(steps.record_run, dask_address=dask_address),
+        record=steps.record_run,
     )
 
 
@@ -113,7 +114,8 @@ def evaluate_network(profile: str | Path, operations: str | Path, db_url: str | 
                      recordings: bool = True, progress: Callable[[int], None] | None = None,
                      on_total: Callable[[int], None] | None = None, label: str | None = None,
                      runner: Runner | None = None, measured_on: date | None = None,
-                     detection: DetectionSettings | None = None, **mapping: Any) -> NetworkResult:
+                     detection: DetectionSettings | None = None, spill_parent: str | Path | None = None,
+                     **mapping: Any) -> NetworkResult:
     """One network run: check the store and the output folder, map, solve, store, record (and
     report), timed step by step.
 
@@ -133,8 +135,8 @@ def evaluate_network(profile: str | Path, operations: str | Path, db_url: str | 
     jobs : int
         Local solver processes (of the default runner).
     dask_address : str or distributed.Client, optional
-        Run the N1/N3 calibrations and the solves on this Dask cluster instead, and write the
-        MCAP file on one of its workers (of the default runner).
+        Run the N1/N3 and harmonic calibrations and the solves on this Dask cluster instead
+        (of the default runner).
     recordings : bool
         Write the MCAP and Rerun files.
     progress : callable, optional
@@ -152,6 +154,11 @@ def evaluate_network(profile: str | Path, operations: str | Path, db_url: str | 
     detection : DetectionSettings, optional
         The detection settings (threshold, half window, merge gap, mode); they may not also be
         given in ``mapping``.
+    spill_parent : path, optional
+        Where the run's :class:`~trackdeg.pipeline.spill.SpillFolder` goes (default the system's
+        temporary folder, ``TMPDIR``): the sections, profiles, evaluations and store inputs of the
+        run live there, not in memory, while it runs (about 20 kB per evaluation), and the folder
+        is removed when the run ends, whatever happens.
     **mapping
         ``mode``, ``half_window``, ``threshold``, ``merge_gap``, ``n1``, ``n3`` of
         :func:`trackdeg.pipeline.steps.load_and_map` (anything else is a TypeError there).
@@ -180,28 +187,31 @@ def evaluate_network(profile: str | Path, operations: str | Path, db_url: str | 
         if both:
             raise TypeError(f"evaluate_network: {', '.join(both)} given both in detection and as keywords")
         mapping = {**detection.as_mapping(), **mapping}
-    mapped = runner.map(profile, operations, mapping)
-    measured_on = campaign_date(mapped, measured_on)  # a contradiction fails before the solves
-    work = steps.evaluation_jobs(mapped)
-    if on_total:
-        on_total(len(work))
-    t1 = time.perf_counter()
-    evaluations = runner.solve(work)
-    runner.release()
-    t2 = time.perf_counter()
-    timings = {"check_s": check_s, **mapped.timings, "solve_s": t2 - t1}
-    inputs = steps.assemble_store_inputs(mapped, evaluations, started_at=started, timings=timings, label=label,
-                                         measured_on=measured_on)
-    ranking = steps.rank_run(inputs)
-    outcome = runner.store(db_url, inputs, ranking)
-    t3 = time.perf_counter()
-    timings["store_s"] = t3 - t2
-    paths = runner.record(mapped, evaluations, inputs, ranking, outcome, out_dir, db_url) if recordings else None
-    timings["recordings_s"] = time.perf_counter() - t3
-    timings["total_s"] = time.perf_counter() - t0
-    result = NetworkResult(outcome.run_id, outcome.run_key, outcome.created, len(mapped.sections),
-                           len(evaluations), steps.top_hotspots(inputs, ranking), paths, timings,
-                           steps.line_summary(inputs, ranking))
+    with SpillFolder(spill_parent) as spill:
+        mapped = runner.map(profile, operations, {**mapping, "spill_dir": str(spill.path)})
+        measured_on = campaign_date(mapped, measured_on)  # a contradiction fails before the solves
+        if on_total:
+            on_total(run_jobs.count_jobs(mapped))
+        t1 = time.perf_counter()
+        # the solves one piece at a time, each piece's evaluations spilled before the next is built
+        evaluations: Spill[Evaluation] = spill.spill("evaluations")
+        for piece in run_jobs.job_pieces(run_jobs.iter_evaluation_jobs(mapped)):
+            evaluations.extend(runner.solve(piece))
+        runner.release()
+        t2 = time.perf_counter()
+        timings = {"check_s": check_s, **mapped.timings, "solve_s": t2 - t1}
+        inputs = steps.assemble_store_inputs(mapped, evaluations, started_at=started, timings=timings, label=label,
+                                             measured_on=measured_on, spill_dir=spill.path)
+        ranking = steps.rank_run(inputs)
+        outcome = runner.store(db_url, inputs, ranking)
+        t3 = time.perf_counter()
+        timings["store_s"] = t3 - t2
+        paths = runner.record(mapped, evaluations, inputs, ranking, outcome, out_dir, db_url) if recordings else None
+        timings["recordings_s"] = time.perf_counter() - t3
+        timings["total_s"] = time.perf_counter() - t0
+        result = NetworkResult(outcome.run_id, outcome.run_key, outcome.created, len(mapped.sections),
+                               len(evaluations), steps.top_hotspots(inputs, ranking), paths, timings,
+                               steps.line_summary(inputs, ranking))
     if runner.report is not None:
         runner.report(result)
     return result

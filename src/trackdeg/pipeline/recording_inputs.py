@@ -11,7 +11,7 @@ module builds the first two from a :class:`~trackdeg.pipeline.results.MappedNetw
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from datetime import UTC, datetime
 from typing import Any
 
@@ -20,7 +20,7 @@ import numpy as np
 from trackdeg.io.recordings import RunSummary, TrackRecord
 from trackdeg.network.evaluation import Evaluation
 from trackdeg.network.ranking import HotspotScore
-from trackdeg.pipeline.results import TOP_N, MappedNetwork, StoreInputs
+from trackdeg.pipeline.results import TOP_N, MappedNetwork, StoreInputs, TrackProfileData
 
 
 def summary_top(inputs: StoreInputs, ranking: Sequence[HotspotScore], hotspot_ids: Mapping[str, int],
@@ -28,9 +28,11 @@ def summary_top(inputs: StoreInputs, ranking: Sequence[HotspotScore], hotspot_id
     """The ``top_n`` first hotspots of ``ranking`` as rows of ``RunSummary.top``: rank, store
     id and key, line, track, degraded sleepers, direction, scores [J/yr], worst class and its
     MDD [J]."""
-    by_key = {h.key: h for h in inputs.hotspots}
+    first = list(ranking)[:top_n]
+    wanted = {score.hotspot for score in first}
+    by_key = {h.key: h for h in inputs.hotspots if h.key in wanted}  # only those: the inputs may be spilled
     rows = []
-    for score in list(ranking)[:top_n]:
+    for score in first:
         h = by_key[score.hotspot]
         rows.append({"rank": score.rank, "hotspot_id": hotspot_ids.get(score.hotspot), "hotspot_key": score.hotspot,
                      "line_id": score.line_id, "track": score.track, "first_sleeper": h.first_sleeper,
@@ -40,10 +42,35 @@ def summary_top(inputs: StoreInputs, ranking: Sequence[HotspotScore], hotspot_id
     return rows
 
 
+class TrackRecords(Sequence[TrackRecord]):
+    """The :class:`~trackdeg.io.recordings.TrackRecord` of every per-track profile, built one at
+    a time as a writer iterates (the profiles of a spilled run stay on disk)."""
+
+    def __init__(self, profiles: Iterable[TrackProfileData]) -> None:
+        self._profiles = profiles if isinstance(profiles, Sequence) else list(profiles)
+
+    @staticmethod
+    def record(p: TrackProfileData) -> TrackRecord:
+        """The record of one profile."""
+        return TrackRecord(p.line_id, p.track, np.asarray(p.sleeper, dtype=np.int64), np.asarray(p.chainage_m),
+                           np.asarray(p.stiffness_MN_per_m), np.asarray(p.baseline_MN_per_m), np.asarray(p.r))
+
+    def __len__(self) -> int:
+        return len(self._profiles)
+
+    def __iter__(self) -> Iterator[TrackRecord]:
+        return (self.record(p) for p in self._profiles)
+
+    def __getitem__(self, index: Any) -> Any:
+        if isinstance(index, slice):
+            return [self.record(p) for p in self._profiles[index]]
+        return self.record(self._profiles[index])
+
+
 def run_records(mapped: MappedNetwork, evaluations: Sequence[Evaluation], inputs: StoreInputs,
                 ranking: Sequence[HotspotScore], *, run_id: int, run_key: str, hotspot_ids: Mapping[str, int],
                 created_at: datetime | None = None, top_n: int = TOP_N,
-                ) -> tuple[RunSummary, list[TrackRecord], list[Evaluation]]:
+                ) -> tuple[RunSummary, Sequence[TrackRecord], Sequence[Evaluation]]:
     """``(summary, tracks, evaluations)`` of one run, for the recording writers.
 
     Parameters
@@ -66,9 +93,7 @@ def run_records(mapped: MappedNetwork, evaluations: Sequence[Evaluation], inputs
     top_n : int
         Ranked hotspots kept in ``RunSummary.top``.
     """
-    tracks = [TrackRecord(p.line_id, p.track, np.asarray(p.sleeper, dtype=np.int64), np.asarray(p.chainage_m),
-                          np.asarray(p.stiffness_MN_per_m), np.asarray(p.baseline_MN_per_m), np.asarray(p.r))
-              for p in mapped.profiles.values()]
+    tracks = TrackRecords(mapped.profiles.values())
     run = inputs.run
     when = created_at or run.started_at or run.finished_at or datetime.now(UTC)
     if when.tzinfo is None:
@@ -77,4 +102,4 @@ def run_records(mapped: MappedNetwork, evaluations: Sequence[Evaluation], inputs
                          n_tracks=len(inputs.tracks) or len(tracks), n_hotspots=len(inputs.hotspots),
                          n_evaluations=len(evaluations), top=summary_top(inputs, ranking, hotspot_ids, top_n),
                          timings=dict(run.timings))
-    return summary, tracks, list(evaluations)
+    return summary, tracks, evaluations

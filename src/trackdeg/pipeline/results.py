@@ -10,6 +10,7 @@ Units: SI inside; the store's and recordings' field names carry their units (km/
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -75,8 +76,9 @@ class MappedNetwork:
     Attributes
     ----------
     network : NetworkMap
-    profiles : dict
-        (line_id, track) -> :class:`TrackProfileData`.
+    profiles : mapping
+        (line_id, track) -> :class:`TrackProfileData` (a dict, or a
+        :class:`~trackdeg.pipeline.spill.SpilledMapping` for a spilled run).
     input_hashes : dict
         SHA-256 (hex) of the files' bytes, ``{"profile": ..., "operations": ...}``.
     parameters : dict
@@ -96,7 +98,7 @@ class MappedNetwork:
     """
 
     network: NetworkMap
-    profiles: dict[tuple[str, str], TrackProfileData]
+    profiles: Mapping[tuple[str, str], TrackProfileData]
     input_hashes: dict[str, str]
     parameters: dict[str, Any]
     timings: dict[str, float] = field(default_factory=dict)
@@ -105,7 +107,7 @@ class MappedNetwork:
     extras: ProfileExtras | None = None
 
     @property
-    def sections(self) -> list[Section]:
+    def sections(self) -> Sequence[Section]:
         """The model sections (one per hotspot and direction of travel)."""
         return self.network.sections
 
@@ -117,15 +119,17 @@ class StoreInputs:
     Attributes
     ----------
     run : trackdeg.store.RunInput
-    tracks : list of trackdeg.store.TrackSummaryInput
-    hotspots : list of trackdeg.store.HotspotInput
-    evaluations : list of Evaluation
+    tracks : sequence of trackdeg.store.TrackSummaryInput
+    hotspots : sequence of trackdeg.store.HotspotInput
+    evaluations : sequence of Evaluation
+        Lists, or :class:`~trackdeg.pipeline.spill.Spill` s for a spilled run (the consumers
+        iterate them, never hold them whole).
     """
 
     run: RunInput
-    tracks: list[TrackSummaryInput]
-    hotspots: list[HotspotInput]
-    evaluations: list[Evaluation]
+    tracks: Sequence[TrackSummaryInput]
+    hotspots: Sequence[HotspotInput]
+    evaluations: Sequence[Evaluation]
 
 
 @dataclass(frozen=True)

@@ -63,7 +63,6 @@ from trackdeg.network.evaluation import Evaluation
 from trackdeg.network.harmonic_groups import (
     GroupHarmonics,
     checked_solve,
-    harmonics_group_key,
     lengthened_section,
     solve_section,
 )
@@ -78,7 +77,8 @@ from trackdeg.network.sections import (
 )
 from trackdeg.network.types import TrackOperations, TrackProfile, TrafficClass
 from trackdeg.pipeline import executors, outdir
-from trackdeg.pipeline.harmonics import PIPELINE_SOLVER_SETTINGS, calibrate_harmonics, pair_jobs
+from trackdeg.pipeline.harmonics import PIPELINE_SOLVER_SETTINGS, calibrate_harmonics, iter_pair_jobs
+from trackdeg.pipeline.harmonics import pair_jobs as pair_jobs  # re-exported: the step functions of one module
 from trackdeg.pipeline.mapping import SectionBuilder, map_network
 from trackdeg.pipeline.recording_inputs import run_records
 from trackdeg.pipeline.results import TOP_N, Job, MappedNetwork, RecordingPaths, StoreInputs, TrackProfileData
@@ -142,7 +142,8 @@ def track_profiles(profile_path: str | Path, operations: dict[tuple[str, str], T
 def load_and_map(profile_path: str | Path, operations_path: str | Path, *, mode: str = "idealised",
                  half_window: int = DEFAULT_HALF_WINDOW, threshold: float = DEFAULT_THRESHOLD,
                  merge_gap: int = DEFAULT_MERGE_GAP, n1: int | None = None,
-                 n3: int | None = None, mapper: Callable[..., Iterable[Any]] | None = None) -> MappedNetwork:
+                 n3: int | None = None, mapper: Callable[..., Iterable[Any]] | None = None,
+                 spill_dir: str | Path | None = None) -> MappedNetwork:
     """Step 1: validate, ingest and map both files to sections, in one pass over the files.
 
     With N1/N3 left to the calibration and a ``mapper``, the pass builds throw-away sections
@@ -151,11 +152,19 @@ def load_and_map(profile_path: str | Path, operations_path: str | Path, *, mode:
     independent, :mod:`trackdeg.pipeline.executors`), then the sections are built from the kept
     analyses with the calibrated lengths (:class:`~trackdeg.pipeline.mapping.SectionBuilder`, as
     :func:`~trackdeg.pipeline.mapping.map_network` builds them).
+
+    With ``spill_dir`` (a :class:`~trackdeg.pipeline.spill.SpillFolder`'s path) everything that
+    grows with the network — the sections, the kept analyses, the per-track profiles — goes
+    into spills there as the pass streams past, so the memory of the step is one chunk of the
+    file, one track and the small per-group tables, whatever the network's size.
     Raises :class:`~trackdeg.errors.InputError` (every problem with file, row and column)
     before anything is computed or written.
     """
+    from trackdeg.pipeline.spill import SpilledMapping, new_sequence
+
     t0 = time.perf_counter()
-    profiles: dict[tuple[str, str], TrackProfileData] = {}
+    profiles: dict[tuple[str, str], TrackProfileData] | SpilledMapping[tuple[str, str], TrackProfileData] = (
+        {} if spill_dir is None else SpilledMapping(spill_dir, "profiles"))
     profile_s = [0.0]
 
     def keep_profile(prof: TrackProfile, analysis: TrackAnalysis, ops: TrackOperations | None) -> None:
@@ -165,7 +174,7 @@ def load_and_map(profile_path: str | Path, operations_path: str | Path, *, mode:
 
     if mapper is not None and (n1 is None or n3 is None):
         keys: list[LengthsKey] = []
-        kept: list[tuple[TrackAnalysis, TrackOperations | None]] = []
+        kept = new_sequence(spill_dir, "analyses")  # (analysis, operations) per track
 
         def record(ratios: list[float], speed: float, wheel: Any, rail: Any, nominal: Any,
                    sleeper_spacing: float) -> tuple[int, int]:
@@ -177,17 +186,22 @@ def load_and_map(profile_path: str | Path, operations_path: str | Path, *, mode:
             keep_profile(prof, analysis, ops)
 
         scanned = map_network(profile_path, operations_path, mode=mode, half_window=half_window,
-                              threshold=threshold, merge_gap=merge_gap, lengths=record, on_track=keep)
+                              threshold=threshold, merge_gap=merge_gap, lengths=record, on_track=keep,
+                              spill_dir=spill_dir)
         prime_network_lengths(keys, mapper)
         builder = SectionBuilder(mode=mode, n1=n1, n3=n3)
-        network = replace(scanned, sections=[s for analysis, ops in kept for s in builder.sections(analysis, ops)])
+        sections = new_sequence(spill_dir, "sections")
+        for analysis, ops in kept:
+            sections.extend(builder.sections(analysis, ops))
+        network = replace(scanned, sections=sections)
         del kept
     else:
         network = map_network(profile_path, operations_path, mode=mode, half_window=half_window,
-                              threshold=threshold, merge_gap=merge_gap, n1=n1, n3=n3, on_track=keep_profile)
+                              threshold=threshold, merge_gap=merge_gap, n1=n1, n3=n3, on_track=keep_profile,
+                              spill_dir=spill_dir)
     t2 = time.perf_counter()
     t1 = t2 - profile_s[0]
-    harmonics = calibrate_harmonics(pair_jobs(network.sections, network.operations), mapper)
+    harmonics = calibrate_harmonics(iter_pair_jobs(network.sections, network.operations), mapper)
     t3 = time.perf_counter()
     parameters = {"mode": mode, "half_window": half_window, "threshold": threshold,
                   "merge_gap": merge_gap, "n1": n1, "n3": n3,
@@ -292,14 +306,6 @@ def solve_jobs(batch: list[Job]) -> list[Evaluation]:
     return [evaluate_job(j) for j in batch]
 
 
-def evaluation_jobs(mapped: MappedNetwork) -> list[Job]:
-    """Every (section, traffic class, group harmonics) job of the network: each section under
-    every class that runs on its track (:func:`pair_jobs`), with its group's harmonics from the
-    map step (:attr:`MappedNetwork.harmonics`; None, i.e. automatic, for a group it lacks)."""
-    return [(s, t, mapped.harmonics.get(harmonics_group_key(s, t)))
-            for s, t in pair_jobs(mapped.sections, mapped.network.operations)]
-
-
 def canonical(value: Any) -> str:
     """An exact, process-independent text of ``value`` for hashing: a dataclass as its type
     name and *every* field (so a field added later enters the key by itself), floats as
@@ -393,15 +399,19 @@ def solve_batch(jobs: Sequence[Job], n_jobs: int = 1) -> list[Evaluation]:
 # --------------------------------------------------------------------------------------
 def assemble_store_inputs(mapped: MappedNetwork, evaluations: Iterable[Evaluation], *,
                           started_at: datetime | None = None, timings: dict[str, float] | None = None,
-                          label: str | None = None, measured_on: date | None = None) -> StoreInputs:
+                          label: str | None = None, measured_on: date | None = None,
+                          spill_dir: str | Path | None = None) -> StoreInputs:
     """Step 3: the store's :class:`~trackdeg.store.RunInput`, track and hotspot inputs, and the
     evaluations. The run key depends on the files' hashes, the parameters, the solver version
     and the campaign date (:func:`trackdeg.pipeline.campaign.campaign_date` of ``measured_on``).
     Each hotspot section carries its end chainage, its length
     (:func:`trackdeg.network.physical.hotspot_length_m` at the track's design sleeper spacing)
-    and, where the profile gives them, the coordinates of its sleepers."""
+    and, where the profile gives them, the coordinates of its sleepers. With ``spill_dir`` the
+    track and hotspot inputs go into spills there (:mod:`trackdeg.pipeline.spill`); a sequence
+    of evaluations (a list or a spill) is passed on as it is."""
     from trackdeg.network.physical import hotspot_length_m
     from trackdeg.pipeline.campaign import campaign_date
+    from trackdeg.pipeline.spill import new_sequence
     from trackdeg.store import HotspotInput, RunInput, TrackSummaryInput
 
     detection: dict[str, Any] = {k: mapped.parameters[k] for k in ("threshold", "half_window", "merge_gap", "mode")
@@ -412,7 +422,7 @@ def assemble_store_inputs(mapped: MappedNetwork, evaluations: Iterable[Evaluatio
                    measured_on=campaign_date(mapped, measured_on), input_files=mapped.input_files,
                    detection=detection)
     where = mapped.extras.coordinates if mapped.extras is not None else {}
-    tracks = []
+    tracks = new_sequence(spill_dir, "tracks")
     for summary in mapped.network.summaries:
         d = summary.to_dict()
         prof = mapped.profiles.get((summary.line_id, summary.track))
@@ -425,7 +435,7 @@ def assemble_store_inputs(mapped: MappedNetwork, evaluations: Iterable[Evaluatio
             profile_chainage_m=prof.chainage_m if prof else (),
             profile_stiffness_MN_per_m=prof.stiffness_MN_per_m if prof else (),
             profile_coordinates=points or ()))
-    hotspots = []
+    hotspots = new_sequence(spill_dir, "hotspots")
     for s in mapped.sections:
         h = s.hotspot
         lonlat = where.get((h.line_id, h.track))
@@ -437,7 +447,7 @@ def assemble_store_inputs(mapped: MappedNetwork, evaluations: Iterable[Evaluatio
             chainage_end_m=h.chainage_end,
             length_m=hotspot_length_m(h.chainage, h.chainage_end, s.track.sleeper_spacing),
             coordinates=(lonlat.of(h.first_sleeper, h.last_sleeper) if lonlat is not None else None) or ()))
-    return StoreInputs(run, tracks, hotspots, list(evaluations))
+    return StoreInputs(run, tracks, hotspots, evaluations if isinstance(evaluations, Sequence) else list(evaluations))
 
 
 def rank_run(inputs: StoreInputs) -> list[HotspotScore]:
@@ -462,9 +472,11 @@ def write_store(url: str | None, inputs: StoreInputs, ranking: Sequence[HotspotS
 def top_hotspots(inputs: StoreInputs, ranking: Sequence[HotspotScore], top: int = TOP_N) -> list[dict[str, Any]]:
     """The ``top`` first (physical) hotspots of ``ranking`` (:func:`rank_run`) as result rows;
     ``direction`` is the worst direction's, ``direction_count`` how many were evaluated."""
-    by_key = {h.key: h for h in inputs.hotspots}
+    first = list(ranking)[:top]
+    wanted = {s.hotspot for s in first}
+    by_key = {h.key: h for h in inputs.hotspots if h.key in wanted}  # only those: the inputs may be spilled
     rows = []
-    for s in list(ranking)[:top]:
+    for s in first:
         h = by_key[s.hotspot]
         rows.append({"rank": s.rank, "hotspot": s.hotspot, "line_id": s.line_id, "track": s.track,
                      "direction": h.direction, "chainage_m": h.chainage_m, "first_sleeper": h.first_sleeper,
@@ -501,47 +513,28 @@ def store_hotspot_ids(url: str | None, run_id: int) -> dict[str, int]:
     return section_ids(resolve_db_url(url), run_id)  # every section: the ranking holds one per physical hotspot
 
 
-def mcap_bytes(*records: Any) -> bytes:
-    """:func:`trackdeg.io.recordings.mcap_bytes` of ``(summary, tracks, evaluations,
-    hotspot_ids)``: what a Dask worker runs for :func:`build_recordings`."""
-    from trackdeg.io.recordings import mcap_bytes as encode
-
-    return encode(*records)
-
-
 def build_recordings(mapped: MappedNetwork, evaluations: Sequence[Evaluation], inputs: StoreInputs,
                      ranking: Sequence[HotspotScore], run_id: int, run_key: str, staging_dir: str | Path,
-                     hotspot_ids: dict[str, int], *, dask_address: str | Any | None = None) -> RecordingPaths:
+                     hotspot_ids: dict[str, int]) -> RecordingPaths:
     """Write ``run-<id>-<key8>.mcap`` and ``.rrd`` (:mod:`trackdeg.io.recordings`,
     :func:`trackdeg.io.recordings.recording_paths` of ``run_id`` and ``run_key``) into
     ``staging_dir`` (a staging folder inside the output folder; :func:`publish_recordings`
     moves them into the output folder). ``hotspot_ids``: key -> store id (:func:`store_hotspot_ids`), so the channels
     ``/hotspot/<id>/...`` carry the store's ids; ``ranking``: the run's (:func:`rank_run`).
 
-    With ``dask_address`` (an address or a ``distributed.Client``), the MCAP file is written on
-    a worker of that cluster (its workers are idle once the solves are done; its bytes come
-    back, :func:`trackdeg.pipeline.executors.dask_background`) while this process writes the
-    Rerun file: the two then take the time of the longer one. The files are the same either way.
+    Both files are written in this process, streaming: the writers take the evaluations and the
+    track profiles one at a time from their sequences (a spilled run's stay on disk,
+    :mod:`trackdeg.pipeline.spill`), so the step's memory does not grow with the network.
+    (Before 0.4 the MCAP file was written on a Dask worker from the whole run's records sent
+    there: the records of a national network do not fit one message, and a spill is local.)
     """
     from trackdeg.io import recordings as rec
 
     summary, tracks, records = run_records(mapped, evaluations, inputs, ranking, run_id=run_id, run_key=run_key,
                                            hotspot_ids=hotspot_ids)
     mcap, rrd = rec.recording_paths(staging_dir, run_id, run_key)
-    if dask_address is None:
-        rec.write_mcap(mcap, summary, tracks, records, hotspot_ids)
-        rec.write_rrd(rrd, summary, tracks, records, hotspot_ids)
-        return RecordingPaths(mcap, rrd)
-    with executors.dask_background(dask_address, mcap_bytes, summary, tracks, records, hotspot_ids) as result:
-        rec.write_rrd(rrd, summary, tracks, records, hotspot_ids)
-        try:
-            data = result()
-        except Exception as err:  # a lost worker, a broken connection: the file is still wanted
-            warnings.warn(f"MCAP on the Dask cluster failed ({type(err).__name__}: {err}); "
-                          "writing it in this process", RuntimeWarning, stacklevel=2)
-            rec.write_mcap(mcap, summary, tracks, records, hotspot_ids)
-        else:
-            rec.write_file_atomically(mcap, data)
+    rec.write_mcap(mcap, summary, tracks, records, hotspot_ids)
+    rec.write_rrd(rrd, summary, tracks, records, hotspot_ids)
     return RecordingPaths(mcap, rrd)
 
 
@@ -561,8 +554,8 @@ def publish_recordings(paths: RecordingPaths, out_dir: str | Path) -> RecordingP
 
 
 def record_run(mapped: MappedNetwork, evaluations: Sequence[Evaluation], inputs: StoreInputs,
-               ranking: Sequence[HotspotScore], outcome: RunOutcome, out_dir: str | Path, db_url: str | None,
-               *, dask_address: str | Any | None = None) -> RecordingPaths:
+               ranking: Sequence[HotspotScore], outcome: RunOutcome, out_dir: str | Path,
+               db_url: str | None) -> RecordingPaths:
     """Step 4: the stored run's recordings, staged in a hidden folder inside ``out_dir``
     (:func:`staging_dir_for`, :func:`build_recordings`) and renamed into it when both are
     complete (:func:`publish_recordings`); the staging folder is removed whatever happens
@@ -571,7 +564,7 @@ def record_run(mapped: MappedNetwork, evaluations: Sequence[Evaluation], inputs:
     try:
         ids = store_hotspot_ids(db_url, outcome.run_id)
         staged = build_recordings(mapped, evaluations, inputs, ranking, outcome.run_id, outcome.run_key, staging,
-                                  ids, dask_address=dask_address)
+                                  ids)
         return publish_recordings(staged, staging.parent)
     finally:
         shutil.rmtree(staging, ignore_errors=True)

@@ -43,6 +43,7 @@ from sqlalchemy import insert, select, update
 from sqlalchemy.engine import URL, Connection
 from sqlalchemy.exc import IntegrityError
 
+from trackdeg._iterables import batched
 from trackdeg.errors import StoreInputError
 from trackdeg.io.recordings.records import MAX_PROFILE_POINTS, decimate_indices
 from trackdeg.network.ranking import HotspotScore, rank_hotspots
@@ -122,17 +123,18 @@ def _check_references(
                 f"hotspot {h.key!r} lies on track {h.line_id}/{h.track}, which has no "
                 f"TrackSummaryInput; tracks given: {sorted(known_tracks)}"
             )
-    known_hotspots = {h.key: h for h in hotspots}
+    # where each hotspot lies (not the inputs themselves: they may be spilled, one at a time)
+    known_hotspots = {h.key: (h.line_id, h.track, h.direction) for h in hotspots}
     seen: set[tuple[str, str | None]] = set()
     for e in evaluations:
-        hotspot = known_hotspots.get(e.section_key)
-        if hotspot is None:
+        where = known_hotspots.get(e.section_key)
+        if where is None:
             raise StoreInputError(f"evaluation {e.traffic!r} of unknown hotspot {e.section_key!r}")
         validate_evaluation(e)
-        if (e.line_id, e.track, e.direction) != (hotspot.line_id, hotspot.track, hotspot.direction):
+        if (e.line_id, e.track, e.direction) != where:
             raise StoreInputError(
                 f"evaluation {e.section_key!r}/{e.traffic!r} lies on {e.line_id}/{e.track} ({e.direction}), "
-                f"its hotspot on {hotspot.line_id}/{hotspot.track} ({hotspot.direction})"
+                f"its hotspot on {where[0]}/{where[1]} ({where[2]})"
             )
         if (e.section_key, e.traffic) in seen:
             raise StoreInputError(f"hotspot {e.section_key!r} evaluated twice for traffic {e.traffic!r}")
@@ -299,6 +301,12 @@ def _write_all(
     return run_id
 
 
+#: Rows per INSERT statement of one table: the inputs are turned into rows one batch at a time,
+#: so the store write holds one batch, not the run (a national network has ~10^5 evaluations
+#: with ~40 per-sleeper values each) [-].
+INSERT_BATCH_ROWS = 2000
+
+
 def _insert_returning_ids(connection: Connection, model: Any, rows: list[dict[str, Any]]) -> list[int]:
     """Insert ``rows`` (one executemany with RETURNING) and return their ids in row order."""
     if not rows:
@@ -313,34 +321,41 @@ def _insert_tracks(
     tracks: Sequence[TrackSummaryInput],
     hotspots: Sequence[HotspotInput],
 ) -> dict[tuple[str, str], int]:
-    counts = Counter((h.line_id, h.track) for h in {(h.line_id, h.track, h.first_sleeper, h.last_sleeper): h
-                                                     for h in hotspots}.values())  # physical hotspots
-    rows = []
-    for t in tracks:
-        step, chainage, stiffness = decimate_profile(t.profile_chainage_m, t.profile_stiffness_MN_per_m)
-        coordinates = None
-        if t.profile_coordinates:
-            _, kept = decimate_indices(np.asarray(t.profile_stiffness_MN_per_m, dtype=float), MAX_PROFILE_POINTS)
-            coordinates = [list(t.profile_coordinates[int(i)]) for i in kept]
-        rows.append(
-            {
-                "run_id": run_id,
-                "line_id": t.line_id,
-                "track": t.track,
-                "length_m": t.length_m,
-                "n_sleepers": t.n_sleepers,
-                "stiffness_mean_MN_per_m": t.stiffness_mean_MN_per_m,
-                "stiffness_cov": t.stiffness_cov,
-                "share_degraded": t.share_degraded,
-                "n_hotspots": counts.get((t.line_id, t.track), 0),
-                "profile_step": step,
-                "profile_chainage_m": chainage,
-                "profile_stiffness_MN_per_m": stiffness,
-                "profile_coordinates": coordinates,
-            }
-        )
-    ids = _insert_returning_ids(connection, TrackRow, rows)
-    return {(t.line_id, t.track): i for t, i in zip(tracks, ids, strict=True)}
+    places = {(h.line_id, h.track, h.first_sleeper, h.last_sleeper) for h in hotspots}
+    counts = Counter((line_id, track) for line_id, track, _, _ in places)  # physical hotspots
+    out: dict[tuple[str, str], int] = {}
+    for batch in batched(tracks, TRACK_BATCH_ROWS):
+        rows = []
+        for t in batch:
+            step, chainage, stiffness = decimate_profile(t.profile_chainage_m, t.profile_stiffness_MN_per_m)
+            coordinates = None
+            if t.profile_coordinates:
+                _, kept = decimate_indices(np.asarray(t.profile_stiffness_MN_per_m, dtype=float), MAX_PROFILE_POINTS)
+                coordinates = [list(t.profile_coordinates[int(i)]) for i in kept]
+            rows.append(
+                {
+                    "run_id": run_id,
+                    "line_id": t.line_id,
+                    "track": t.track,
+                    "length_m": t.length_m,
+                    "n_sleepers": t.n_sleepers,
+                    "stiffness_mean_MN_per_m": t.stiffness_mean_MN_per_m,
+                    "stiffness_cov": t.stiffness_cov,
+                    "share_degraded": t.share_degraded,
+                    "n_hotspots": counts.get((t.line_id, t.track), 0),
+                    "profile_step": step,
+                    "profile_chainage_m": chainage,
+                    "profile_stiffness_MN_per_m": stiffness,
+                    "profile_coordinates": coordinates,
+                }
+            )
+        ids = _insert_returning_ids(connection, TrackRow, rows)
+        out.update({(t.line_id, t.track): i for t, i in zip(batch, ids, strict=True)})
+    return out
+
+
+#: Tracks per INSERT (each row holds a profile of up to MAX_PROFILE_POINTS values) [-].
+TRACK_BATCH_ROWS = 50
 
 
 def _insert_hotspots(
@@ -351,29 +366,32 @@ def _insert_hotspots(
     evaluations: Sequence[Evaluation],
 ) -> dict[str, int]:
     ends = _section_ends(hotspots, evaluations)
-    rows = [
-        {
-            "run_id": run_id,
-            "track_id": track_ids[(h.line_id, h.track)],
-            "hotspot_key": h.key,
-            "first_sleeper": h.first_sleeper,
-            "last_sleeper": h.last_sleeper,
-            "chainage_m": h.chainage_m,
-            "n1": h.n1,
-            "n2": h.n2,
-            "n3": h.n3,
-            "r_values": list(h.r_values),
-            "min_r": h.min_r,
-            "baseline_stiffness_MN_per_m": h.baseline_stiffness_MN_per_m,
-            "direction": h.direction,
-            "chainage_end_m": ends[h.key][0],
-            "length_m": ends[h.key][1],
-            "coordinates": [list(p) for p in h.coordinates] or None,
-        }
-        for h in hotspots
-    ]
-    ids = _insert_returning_ids(connection, HotspotRow, rows)
-    return {h.key: i for h, i in zip(hotspots, ids, strict=True)}
+    out: dict[str, int] = {}
+    for batch in batched(hotspots, INSERT_BATCH_ROWS):
+        rows = [
+            {
+                "run_id": run_id,
+                "track_id": track_ids[(h.line_id, h.track)],
+                "hotspot_key": h.key,
+                "first_sleeper": h.first_sleeper,
+                "last_sleeper": h.last_sleeper,
+                "chainage_m": h.chainage_m,
+                "n1": h.n1,
+                "n2": h.n2,
+                "n3": h.n3,
+                "r_values": list(h.r_values),
+                "min_r": h.min_r,
+                "baseline_stiffness_MN_per_m": h.baseline_stiffness_MN_per_m,
+                "direction": h.direction,
+                "chainage_end_m": ends[h.key][0],
+                "length_m": ends[h.key][1],
+                "coordinates": [list(p) for p in h.coordinates] or None,
+            }
+            for h in batch
+        ]
+        ids = _insert_returning_ids(connection, HotspotRow, rows)
+        out.update({h.key: i for h, i in zip(batch, ids, strict=True)})
+    return out
 
 
 def _section_ends(hotspots: Sequence[HotspotInput],
@@ -381,17 +399,21 @@ def _section_ends(hotspots: Sequence[HotspotInput],
     """Per section key ``(chainage_end_m, length_m)``: as given, else from the first evaluation
     of the physical hotspot's ``down`` section (exact), else of its own
     (:func:`trackdeg.store.physical.section_end_chainage`); ``(None, None)`` without either."""
-    first_chainage: dict[str, Any] = {}
-    for e in evaluations:
-        first_chainage.setdefault(e.section_key, e.chainage_m)
+    # per section key what its end needs (the inputs themselves may be spilled)
+    shape = {h.key: (h.direction, h.n1, h.n2, (h.line_id, h.track, h.first_sleeper, h.last_sleeper))
+             for h in hotspots}
     derived: dict[tuple[str, str, int, int], tuple[int, float, float]] = {}
-    for h in hotspots:
-        chainage = first_chainage.get(h.key)
+    done: set[str] = set()
+    for e in evaluations:  # the first evaluation of each section
+        if e.section_key in done or e.section_key not in shape:
+            continue
+        done.add(e.section_key)
+        chainage: Any = e.chainage_m
         if chainage is None or len(chainage) == 0:
             continue
-        last, spacing = section_end_chainage(h.direction, h.n1, h.n2, chainage)
-        place = (h.line_id, h.track, h.first_sleeper, h.last_sleeper)
-        exact = 0 if h.direction == "down" else 1
+        direction, n1, n2, place = shape[e.section_key]
+        last, spacing = section_end_chainage(direction, n1, n2, chainage)
+        exact = 0 if direction == "down" else 1
         if place not in derived or exact < derived[place][0]:
             derived[place] = (exact, last, spacing)
     out: dict[str, tuple[float | None, float | None]] = {}
@@ -416,37 +438,38 @@ def _insert_evaluations(
     hotspot_ids: dict[str, int],
     evaluations: Sequence[Evaluation],
 ) -> None:
-    rows = [
-        {
-            "run_id": run_id,
-            "hotspot_id": hotspot_ids[e.section_key],
-            "traffic": e.traffic,
-            **{name: float(getattr(e, name)) for name in _FLOAT_COLUMNS},
-            "speed_kmh": rounded_speed_kmh(e.speed_kmh),
-            "mdd_index": int(e.mdd_index),
-            "mdd_sleeper": e.mdd_sleeper,
-            "mdd_chainage_m": e.mdd_chainage_m,
-            "converged": bool(e.converged),
-            "achieved_tolerance": e.achieved_tolerance,
-            "sleeper_harmonics": int(e.sleeper_harmonics),
-            # the raw estimate; NaN has no portable SQL value (SQLite stores it as NULL)
-            "error_estimate": None if math.isnan(e.error_estimate) else float(e.error_estimate),
-        }
-        for e in evaluations
-    ]
-    ids = _insert_returning_ids(connection, EvaluationRow, rows)
-    profiles = [
-        {
-            "evaluation_id": i,
-            "sleeper": e.sleepers.tolist(),
-            "chainage_m": e.chainage_m.tolist(),
-            "energy_J": e.energy_J.tolist(),
-            "dd_J": e.dd_J.tolist(),  # DD_i = E_{i+1} - E_i (Eq. 45), N - 1 values
-        }
-        for e, i in zip(evaluations, ids, strict=True)
-    ]
-    if profiles:
-        connection.execute(insert(EvaluationProfileRow), profiles)
+    for batch in batched(evaluations, INSERT_BATCH_ROWS):
+        rows = [
+            {
+                "run_id": run_id,
+                "hotspot_id": hotspot_ids[e.section_key],
+                "traffic": e.traffic,
+                **{name: float(getattr(e, name)) for name in _FLOAT_COLUMNS},
+                "speed_kmh": rounded_speed_kmh(e.speed_kmh),
+                "mdd_index": int(e.mdd_index),
+                "mdd_sleeper": e.mdd_sleeper,
+                "mdd_chainage_m": e.mdd_chainage_m,
+                "converged": bool(e.converged),
+                "achieved_tolerance": e.achieved_tolerance,
+                "sleeper_harmonics": int(e.sleeper_harmonics),
+                # the raw estimate; NaN has no portable SQL value (SQLite stores it as NULL)
+                "error_estimate": None if math.isnan(e.error_estimate) else float(e.error_estimate),
+            }
+            for e in batch
+        ]
+        ids = _insert_returning_ids(connection, EvaluationRow, rows)
+        profiles = [
+            {
+                "evaluation_id": i,
+                "sleeper": e.sleepers.tolist(),
+                "chainage_m": e.chainage_m.tolist(),
+                "energy_J": e.energy_J.tolist(),
+                "dd_J": e.dd_J.tolist(),  # DD_i = E_{i+1} - E_i (Eq. 45), N - 1 values
+            }
+            for e, i in zip(batch, ids, strict=True)
+        ]
+        if profiles:
+            connection.execute(insert(EvaluationProfileRow), profiles)
 
 
 def _insert_rankings(

@@ -38,7 +38,7 @@ import numpy as np
 from trackdeg.errors import RecordingError
 from trackdeg.io.recordings.files import atomic_file
 from trackdeg.io.recordings.naming import RecordingNames
-from trackdeg.io.recordings.records import RunSummary, TrackRecord, check_evaluations
+from trackdeg.io.recordings.records import RunSummary, TrackRecord, scan_evaluations
 
 if TYPE_CHECKING:
     from trackdeg.network.evaluation import Evaluation
@@ -194,10 +194,17 @@ def write_mcap(
     :class:`~trackdeg.errors.RecordingError` for evaluations the layout cannot hold
     (:func:`~trackdeg.io.recordings.records.check_evaluations`).
     """
-    check_evaluations(evaluations, hotspot_ids)
+    names = _names(tracks, evaluations, hotspot_ids)
     with atomic_file(path) as tmp, tmp.open("wb") as stream:
-        _write_mcap_stream(stream, summary, tracks, evaluations, hotspot_ids)
+        _write_mcap_stream(stream, summary, tracks, evaluations, hotspot_ids, names)
     return Path(path)
+
+
+def _names(tracks: Sequence[TrackRecord], evaluations: Sequence[Evaluation],
+           hotspot_ids: Mapping[str, int]) -> RecordingNames:
+    """The checks of the evaluations and the names of the tracks, in one pass over them."""
+    scan = scan_evaluations(evaluations, hotspot_ids)
+    return RecordingNames.of_pairs([*((t.line_id, t.track) for t in tracks), *scan.pairs])
 
 
 def mcap_bytes(summary: RunSummary, tracks: Sequence[TrackRecord], evaluations: Sequence[Evaluation],
@@ -205,19 +212,19 @@ def mcap_bytes(summary: RunSummary, tracks: Sequence[TrackRecord], evaluations: 
     """The bytes :func:`write_mcap` writes, in memory (for writing the file in another process,
     e.g. on a Dask worker: :func:`~trackdeg.io.recordings.files.write_file_atomically` then
     stores them)."""
-    check_evaluations(evaluations, hotspot_ids)
+    names = _names(tracks, evaluations, hotspot_ids)
     stream = io.BytesIO()
-    _write_mcap_stream(stream, summary, tracks, evaluations, hotspot_ids)
+    _write_mcap_stream(stream, summary, tracks, evaluations, hotspot_ids, names)
     return stream.getvalue()
 
 
 def _write_mcap_stream(stream: IO[bytes], summary: RunSummary, tracks: Sequence[TrackRecord],
-                       evaluations: Sequence[Evaluation], hotspot_ids: Mapping[str, int]) -> None:
+                       evaluations: Sequence[Evaluation], hotspot_ids: Mapping[str, int],
+                       names: RecordingNames) -> None:
     from mcap.writer import CompressionType, Writer
 
     from trackdeg.io.schemas import load_schema
 
-    names = RecordingNames.of(tracks, evaluations, hotspot_ids)
     t0 = summary.t0_ns
     writer: Any = Writer(stream, compression=CompressionType.ZSTD)  # mcap's writer is partly untyped
     writer.start(profile="", library=f"trackdeg recordings {RECORDINGS_VERSION}")

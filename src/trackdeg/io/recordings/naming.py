@@ -81,43 +81,50 @@ class RecordingNames:
         line_id -> its unique safe name.
     track : dict
         (line_id, track) -> the track's unique safe name within its line.
-    label : dict
-        ``id(evaluation)`` -> ``<group>_<speed>kmh``, unique within its hotspot.
-    group : dict
-        ``id(evaluation)`` -> ``<direction>_<traffic>``, unique within its hotspot.
+
+    The names of one hotspot's evaluations (``<group>_<speed>kmh``, unique within the hotspot)
+    come from :meth:`hotspot_labels`, one hotspot at a time (a writer never holds a whole
+    network's evaluations).
     """
 
     line: dict[str, str]
     track: dict[tuple[str, str], str]
-    label: dict[int, str]
-    group: dict[int, str]
 
     @classmethod
-    def of(cls, tracks: Sequence[TrackRecord], evaluations: Sequence[Evaluation],
-           hotspot_ids: Mapping[str, int]) -> RecordingNames:
-        """The names of ``tracks`` and ``evaluations`` (hotspots by ``hotspot_ids[section_key]``)."""
+    def of(cls, tracks: Iterable[TrackRecord], evaluations: Iterable[Evaluation],
+           hotspot_ids: Mapping[str, int] | None = None) -> RecordingNames:
+        """The line and track names of ``tracks`` and ``evaluations`` (``hotspot_ids`` is not
+        needed; kept for callers of 0.3)."""
+        del hotspot_ids
         pairs = list(dict.fromkeys([*((t.line_id, t.track) for t in tracks),
                                     *((e.line_id, e.track) for e in evaluations)]))
+        return cls.of_pairs(pairs)
+
+    @classmethod
+    def of_pairs(cls, pairs: Iterable[tuple[str, str]]) -> RecordingNames:
+        """The names of the (line_id, track) ``pairs`` (in first-seen order)."""
+        pairs = list(dict.fromkeys(pairs))
         line = unique_names(p[0] for p in pairs)
         track: dict[tuple[str, str], str] = {}
         for line_id in dict.fromkeys(p[0] for p in pairs):
             names = unique_names(p[1] for p in pairs if p[0] == line_id)
             track.update({(line_id, t): n for t, n in names.items()})
-        by_hotspot: dict[int, list[Evaluation]] = {}
+        return cls(line=line, track=track)
+
+    @staticmethod
+    def hotspot_labels(evaluations: Sequence[Evaluation]) -> list[tuple[str, str]]:
+        """``(label, group)`` of each evaluation of one hotspot, in order: ``group`` =
+        ``<direction>_<traffic>`` made unique within the hotspot, ``label`` =
+        ``<group>_<speed>kmh`` (``-2``, ``-3``, ... on a repeat)."""
+        groups = unique_names(evaluation_group(e) for e in evaluations)
+        seen: dict[str, int] = {}
+        out: list[tuple[str, str]] = []
         for e in evaluations:
-            by_hotspot.setdefault(hotspot_ids[e.section_key], []).append(e)
-        label: dict[int, str] = {}
-        group: dict[int, str] = {}
-        for evals in by_hotspot.values():
-            groups = unique_names(evaluation_group(e) for e in evals)
-            seen: dict[str, int] = {}
-            for e in evals:
-                g = groups[evaluation_group(e)]
-                base = f"{g}_{safe_name(f'{e.speed_kmh:g}')}kmh"
-                seen[base] = seen.get(base, 0) + 1
-                label[id(e)] = base if seen[base] == 1 else f"{base}-{seen[base]}"
-                group[id(e)] = g
-        return cls(line=line, track=track, label=label, group=group)
+            g = groups[evaluation_group(e)]
+            base = f"{g}_{safe_name(f'{e.speed_kmh:g}')}kmh"
+            seen[base] = seen.get(base, 0) + 1
+            out.append((base if seen[base] == 1 else f"{base}-{seen[base]}", g))
+        return out
 
     def track_path(self, line_id: str, track: str) -> str:
         """``<line>/<track>``: the safe path of a track in topics and entity paths."""

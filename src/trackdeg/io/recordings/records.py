@@ -17,7 +17,9 @@ store decimates what it is given with the same rule.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import itertools
+import math
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from typing import TYPE_CHECKING, Any
@@ -193,7 +195,20 @@ def evaluation_label(e: Evaluation) -> str:
     return f"{evaluation_group(e)}_{e.speed_kmh:g}kmh"
 
 
-def check_evaluations(evaluations: Sequence[Evaluation], hotspot_ids: Mapping[str, int]) -> None:
+def _check_evaluation(e: Evaluation, hotspot_ids: Mapping[str, int]) -> None:
+    owner = f"hotspot {e.section_key!r} ({e.direction}, {e.traffic}, {e.speed_kmh:g} km/h)"
+    if e.section_key not in hotspot_ids:
+        raise RecordingError(f"{owner}: no hotspot id for its section key ({len(hotspot_ids)} ids given)")
+    n = len(e.sleepers)
+    if n < 2:
+        raise RecordingError(f"{owner}: dd_J needs at least 2 supports, got {n}")
+    if not 0 <= e.mdd_index < n - 1:
+        raise RecordingError(f"{owner}: mdd_index {e.mdd_index} outside 0..{n - 2}")
+    if not e.speed_kmh > 0:
+        raise RecordingError(f"{owner}: speed_kmh must be > 0")
+
+
+def check_evaluations(evaluations: Iterable[Evaluation], hotspot_ids: Mapping[str, int]) -> None:
     """What the writers need beyond :class:`~trackdeg.network.evaluation.Evaluation`'s own checks.
 
     Every evaluation's ``section_key`` has a hotspot id, its period has at least two supports
@@ -202,13 +217,70 @@ def check_evaluations(evaluations: Sequence[Evaluation], hotspot_ids: Mapping[st
     :class:`~trackdeg.errors.RecordingError` naming the evaluation.
     """
     for e in evaluations:
-        owner = f"hotspot {e.section_key!r} ({e.direction}, {e.traffic}, {e.speed_kmh:g} km/h)"
-        if e.section_key not in hotspot_ids:
-            raise RecordingError(f"{owner}: no hotspot id for its section key ({len(hotspot_ids)} ids given)")
-        n = len(e.sleepers)
-        if n < 2:
-            raise RecordingError(f"{owner}: dd_J needs at least 2 supports, got {n}")
-        if not 0 <= e.mdd_index < n - 1:
-            raise RecordingError(f"{owner}: mdd_index {e.mdd_index} outside 0..{n - 2}")
-        if not e.speed_kmh > 0:
-            raise RecordingError(f"{owner}: speed_kmh must be > 0")
+        _check_evaluation(e, hotspot_ids)
+
+
+@dataclass
+class EvaluationScan:
+    """What the writers need to know of all of a run's evaluations before writing any, from
+    one pass (:func:`scan_evaluations`): small tables, never the evaluations themselves.
+
+    Attributes
+    ----------
+    pairs : list of tuple
+        (line_id, track) of the evaluations, in first-seen order.
+    order : list of int
+        Hotspot ids in first-seen order.
+    index : dict
+        Hotspot id -> positions of its evaluations in the sequence.
+    worst_mdd : dict
+        Hotspot id -> its largest finite MDD [J] (-inf if none).
+    place : dict
+        Hotspot id -> (line_id, track, first_sleeper, last_sleeper).
+    contiguous : bool
+        Whether each hotspot's evaluations are consecutive (the pipeline's order: every class
+        of one section after another), so one sequential pass groups them.
+    """
+
+    pairs: list[tuple[str, str]]
+    order: list[int]
+    index: dict[int, list[int]]
+    worst_mdd: dict[int, float]
+    place: dict[int, tuple[str, str, int, int]]
+    contiguous: bool
+
+
+def scan_evaluations(evaluations: Iterable[Evaluation], hotspot_ids: Mapping[str, int]) -> EvaluationScan:
+    """:func:`check_evaluations` and the :class:`EvaluationScan` of ``evaluations``, in one pass."""
+    pairs: dict[tuple[str, str], None] = {}
+    index: dict[int, list[int]] = {}
+    worst: dict[int, float] = {}
+    place: dict[int, tuple[str, str, int, int]] = {}
+    contiguous, last = True, None
+    for i, e in enumerate(evaluations):
+        _check_evaluation(e, hotspot_ids)
+        hid = int(hotspot_ids[e.section_key])
+        pairs.setdefault((e.line_id, e.track), None)
+        if hid not in index:
+            index[hid] = []
+            place[hid] = (e.line_id, e.track, int(e.first_sleeper), int(e.last_sleeper))
+        elif hid != last:
+            contiguous = False
+        index[hid].append(i)
+        last = hid
+        mdd = e.mdd_J if math.isfinite(e.mdd_J) else -math.inf
+        worst[hid] = max(worst.get(hid, -math.inf), mdd)
+    return EvaluationScan(list(pairs), list(index), index, worst, place, contiguous)
+
+
+def hotspot_groups(evaluations: Sequence[Evaluation], scan: EvaluationScan,
+                   hotspot_ids: Mapping[str, int]) -> Iterator[tuple[int, list[Evaluation]]]:
+    """``(hotspot id, its evaluations)`` for every hotspot of ``scan``, in first-seen order,
+    one hotspot in memory at a time: a sequential pass where the evaluations are contiguous
+    per hotspot, else by position."""
+    if scan.contiguous:
+        for hid, group in itertools.groupby(evaluations, key=lambda e: int(hotspot_ids[e.section_key])):
+            yield hid, list(group)
+        return
+    for hid in scan.order:
+        yield hid, [evaluations[i] for i in scan.index[hid]]

@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 import os
 import uuid
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -37,7 +37,13 @@ import numpy as np
 
 from trackdeg.io.recordings.files import atomic_file
 from trackdeg.io.recordings.naming import RecordingNames
-from trackdeg.io.recordings.records import RunSummary, TrackRecord, check_evaluations
+from trackdeg.io.recordings.records import (
+    EvaluationScan,
+    RunSummary,
+    TrackRecord,
+    hotspot_groups,
+    scan_evaluations,
+)
 from trackdeg.io.recordings.rerun_arrow import ArrowBatch, BarValues, ChunkWriter, scalars_column, series_name
 
 if TYPE_CHECKING:
@@ -57,14 +63,16 @@ def chainage_mm(chainage_m: np.ndarray) -> np.ndarray:
     return np.round(np.asarray(chainage_m, dtype=np.float64) * CHAINAGE_MM_PER_M).astype(np.int64)
 
 
-def hotspot_order(summary: RunSummary, evaluations: Sequence[Evaluation], hotspot_ids: Mapping[str, int]) -> list[int]:
-    """Hotspot ids in ranking order (``summary.top``), the rest by decreasing largest MDD."""
+def hotspot_order(summary: RunSummary, evaluations: Iterable[Evaluation], hotspot_ids: Mapping[str, int],
+                  scan: EvaluationScan | None = None) -> list[int]:
+    """Hotspot ids in ranking order (``summary.top``), the rest by decreasing largest MDD
+    (``scan``: the evaluations' :func:`~trackdeg.io.recordings.records.scan_evaluations`, if
+    already made)."""
+    scan = scan or scan_evaluations(evaluations, hotspot_ids)
+    worst = scan.worst_mdd
     by_key: dict[tuple[str, str, Any, Any], int] = {}
-    worst: dict[int, float] = {}
-    for e in evaluations:
-        hid = int(hotspot_ids[e.section_key])
-        by_key.setdefault((e.line_id, e.track, int(e.first_sleeper), int(e.last_sleeper)), hid)
-        worst[hid] = max(worst.get(hid, -math.inf), e.mdd_J if math.isfinite(e.mdd_J) else -math.inf)
+    for hid, place in scan.place.items():
+        by_key.setdefault(place, hid)
     ordered: list[int] = []
     for row in sorted(summary.top, key=lambda r: r.get("rank", math.inf)):
         ranked = row.get("hotspot_id")
@@ -77,7 +85,7 @@ def hotspot_order(summary: RunSummary, evaluations: Sequence[Evaluation], hotspo
     return ordered
 
 
-def _blueprint(summary: RunSummary, tracks: Sequence[TrackRecord], evaluations: Sequence[Evaluation],
+def _blueprint(summary: RunSummary, tracks: Sequence[TrackRecord], scan: EvaluationScan,
                hotspot_ids: Mapping[str, int], names: RecordingNames) -> Any:
     import rerun.blueprint as rrb
 
@@ -97,12 +105,9 @@ def _blueprint(summary: RunSummary, tracks: Sequence[TrackRecord], evaluations: 
         )
         for t in tracks[:BLUEPRINT_MAX_TRACKS]
     ]
-    first: dict[int, Evaluation] = {}
-    for e in evaluations:
-        first.setdefault(int(hotspot_ids[e.section_key]), e)
     hotspot_tabs = []
-    for hid in hotspot_order(summary, evaluations, hotspot_ids)[:BLUEPRINT_MAX_HOTSPOTS]:
-        e = first[hid]
+    for hid in hotspot_order(summary, (), hotspot_ids, scan)[:BLUEPRINT_MAX_HOTSPOTS]:
+        line_id, track, first_sleeper, last_sleeper = scan.place[hid]
         root = f"hotspots/{hid}"
         hotspot_tabs.append(
             rrb.Grid(
@@ -114,7 +119,7 @@ def _blueprint(summary: RunSummary, tracks: Sequence[TrackRecord], evaluations: 
                 rrb.TimeSeriesView(origin=f"{root}/displacement", name="displacement at degraded support [m] (time)"),
                 rrb.TextDocumentView(origin=f"{root}/info", name="hotspot"),
                 grid_columns=2,
-                name=f"hotspot {hid}: {e.line_id} {e.track} {e.first_sleeper}-{e.last_sleeper}",
+                name=f"hotspot {hid}: {line_id} {track} {first_sleeper}-{last_sleeper}",
             )
         )
     tabs: list[Any] = [rrb.TextDocumentView(origin="run/summary", name=f"run {summary.run_id}")]
@@ -194,17 +199,15 @@ def _log_tracks(out: ChunkWriter, tracks: Sequence[TrackRecord], names: Recordin
 
 
 def _log_hotspots(out: ChunkWriter, evaluations: Sequence[Evaluation], hotspot_ids: Mapping[str, int],
-                  names: RecordingNames) -> None:
-    """Every ``hotspots/<id>/...`` entity of ``evaluations``."""
+                  scan: EvaluationScan) -> None:
+    """Every ``hotspots/<id>/...`` entity of ``evaluations``, one hotspot at a time."""
     import rerun as rr
 
-    by_hotspot: dict[int, list[Evaluation]] = {}
-    for e in evaluations:
-        by_hotspot.setdefault(int(hotspot_ids[e.section_key]), []).append(e)
     bars = BarValues()
-    for hid, evals in by_hotspot.items():
+    for hid, evals in hotspot_groups(evaluations, scan, hotspot_ids):
         root = f"hotspots/{hid}"
-        labels = [names.label[id(e)] for e in evals]
+        named = RecordingNames.hotspot_labels(evals)
+        labels = [label for label, _ in named]
         out.rec.log(f"{root}/info", rr.TextDocument(_hotspot_markdown(hid, evals[0], labels),
                                                     media_type="text/markdown"), static=True)  # fmt: skip
         for e, label in zip(evals, labels, strict=True):
@@ -220,8 +223,8 @@ def _log_hotspots(out: ChunkWriter, evaluations: Sequence[Evaluation], hotspot_i
             _log_over_time(out, f"{root}/displacement/sleeper/{label}", e.history_time_s, e.sleeper_displacement_m,
                            f"sleeper {label} [m]")  # fmt: skip
         by_group: dict[str, list[Evaluation]] = {}
-        for e in evals:
-            by_group.setdefault(names.group[id(e)], []).append(e)
+        for e, (_, group_name) in zip(evals, named, strict=True):
+            by_group.setdefault(group_name, []).append(e)
         for group, same in by_group.items():
             speeds = np.array([round(e.speed_kmh) for e in same], dtype=np.int64)
             # one rr.BarChart(E_i) per speed, as one chunk
@@ -253,11 +256,11 @@ def write_rrd(
     """
     import rerun as rr
 
-    check_evaluations(evaluations, hotspot_ids)
-    names = RecordingNames.of(tracks, evaluations, hotspot_ids)
+    scan = scan_evaluations(evaluations, hotspot_ids)  # the checks and the small tables, in one pass
+    names = RecordingNames.of_pairs([*((t.line_id, t.track) for t in tracks), *scan.pairs])
     rec = rr.RecordingStream(RERUN_APP_ID, recording_id=uuid.uuid5(uuid.NAMESPACE_URL, f"trackdeg:{summary.run_key}"))
     with atomic_file(path) as tmp:
-        rec.save(tmp, default_blueprint=_blueprint(summary, tracks, evaluations, hotspot_ids, names))
+        rec.save(tmp, default_blueprint=_blueprint(summary, tracks, scan, hotspot_ids, names))
         rec.set_log_time_enabled(False)  # no wall-clock timeline: the file depends on its inputs only
         rec.set_log_tick_enabled(False)
         rec.send_recording_name(f"trackdeg run {summary.run_id}")
@@ -265,7 +268,7 @@ def write_rrd(
         rec.log("run/summary", rr.TextDocument(_summary_markdown(summary), media_type="text/markdown"), static=True)
         out = ChunkWriter(rec)
         _log_tracks(out, tracks, names)
-        _log_hotspots(out, evaluations, hotspot_ids, names)
+        _log_hotspots(out, evaluations, hotspot_ids, scan)
         out.flush()
         rec.flush()
         rec.disconnect()
