@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from dataclasses import replace
 from pathlib import Path
 
@@ -19,14 +20,24 @@ from typer.testing import CliRunner
 from trackdeg import studies
 from trackdeg.cli.app import app
 from trackdeg.core.params import NOMINAL_SUPPORT
-from trackdeg.studies.cases import support_with_ballast
-from trackdeg.units import N_PER_M_PER_MN_PER_M
+from trackdeg.core.solution import SolverSettings
+from trackdeg.core.solver import solve
+from trackdeg.errors import ConvergenceWarning
+from trackdeg.studies.cases import solve_chain, support_with_ballast
+from trackdeg.units import N_PER_M_PER_MN_PER_M, kmh_to_m_per_s
 
 JOBS = 2
+#: The module fixtures' coarse studies from 30 km/h, with automatic harmonics up to nh = 4
+#: (results at nh <= 3): the trends they check are those of the nominal-like tracks above the
+#: lowest speeds, which converge there; the stiff, lightly damped rows and the speeds below
+#: 30 km/h (nh = 6-10 for 0.5 %) cost most and add nothing the tests check; the uniform tracks
+#: of Fig. 4(a) up to nh = 16 (nh = 9 at the stiff subgrade's resonance; 12 leaves 14 % of its speeds flagged).
+COARSE = replace(studies.RESOLUTIONS["coarse"], max_harmonics=4, uniform_max_harmonics=16,
+                 speeds_kmh=tuple(v for v in studies.RESOLUTIONS["coarse"].speeds_kmh if v >= 30.0))
 
 
 def _tables(name: str) -> studies.Tables:
-    return studies.STUDIES[name].compute("coarse", jobs=JOBS, show_progress=False)
+    return studies.STUDIES[name].compute(COARSE, jobs=JOBS, show_progress=False)
 
 
 @pytest.fixture(scope="module")
@@ -70,8 +81,17 @@ def test_convergence_settings_of_the_studies_are_converged() -> None:
     # The calibrated lengths fit inside the fixed ones the studies use.
     assert k["calibrated_n1"] <= studies.N1
     assert k["calibrated_n3"] <= studies.N3
-    # nh = 1 vs the largest nh: every E_i within 0.5 % of the uniform value.
+    # nh = 1 vs the largest nh: every E_i within 0.5 % of the uniform value here (300 km/h,
+    # nominal track), but its own error estimate is above the tolerance: the pinned variant is
+    # flagged, as every pinned row would be (this study pins nh on purpose).
     assert k["nh1_max_change_vs_max_nh"] < 0.005
+    assert not k["nh1_converged"]
+    # The studies' setting, the automatic nh, is converged and agrees with the largest nh.
+    auto = t["variants"][t["variants"]["family"] == "automatic"].iloc[0]
+    assert auto["converged"]
+    assert auto["error_estimate"] <= 0.005
+    assert k["auto_max_change_vs_max_nh"] < 0.005
+    assert k["solves"]["variants"]["not_converged"] >= 1
     # Too short a period fails the end criterion (the reason for N1/N3 calibration at all).
     shortest = t["variants"].sort_values("n3").iloc[0]
     assert shortest["end_deviation"] > 0.05
@@ -84,6 +104,7 @@ def test_convergence_settings_of_the_studies_are_converged() -> None:
 # ---------------------------------------------------------------- Fig. 5: stiffness ratio
 
 
+@pytest.mark.slow  # the module fixture: a coarse study, 20-60 s with automatic harmonics
 @pytest.mark.parametrize("speed", [140.0, 300.0])
 def test_mdd_grows_as_the_support_weakens(ratio: tuple[studies.Tables, dict], speed: float) -> None:
     m = ratio[0]["measures"]
@@ -93,6 +114,7 @@ def test_mdd_grows_as_the_support_weakens(ratio: tuple[studies.Tables, dict], sp
     assert rms[0] > rms[1] > rms[2]
 
 
+@pytest.mark.slow  # the module fixture: a coarse study, 20-60 s with automatic harmonics
 def test_stiffness_ratio_effect_is_progressive_at_every_speed(ratio: tuple[studies.Tables, dict]) -> None:
     k = ratio[1]
     # Conclusion ii: ordered at every speed of the sweep, and progressive (the step from
@@ -104,6 +126,7 @@ def test_stiffness_ratio_effect_is_progressive_at_every_speed(ratio: tuple[studi
         assert k["at_speed"][v]["mdd_0.25_over_0.75"] > 4.0
 
 
+@pytest.mark.slow  # the module fixture: a coarse study, 20-60 s with automatic harmonics
 def test_degradation_grows_with_speed(ratio: tuple[studies.Tables, dict]) -> None:
     m = ratio[0]["measures"]
     # Conclusion i: apart from the resonance, roughly linear growth with speed.
@@ -113,6 +136,7 @@ def test_degradation_grows_with_speed(ratio: tuple[studies.Tables, dict]) -> Non
     assert ratio[1]["linearity"]["uniform"]["r2"] > 0.97
 
 
+@pytest.mark.slow  # the module fixture: a coarse study, 20-60 s with automatic harmonics
 def test_dissipation_peak_is_the_wheel_track_resonance(ratio: tuple[studies.Tables, dict]) -> None:
     res = ratio[1]["resonance"]
     # The first peak of uniform E vs speed sits at v = l_s f1 with f1 the first resonance of
@@ -127,6 +151,7 @@ def test_dissipation_peak_is_the_wheel_track_resonance(ratio: tuple[studies.Tabl
 # ---------------------------------------------------------------- Fig. 4: damping benchmark
 
 
+@pytest.mark.slow
 def test_more_damping_lowers_and_shifts_the_mdd_peak(damping: tuple[studies.Tables, dict]) -> None:
     p = damping[1]["mdd_peak_by_damping"]
     # Conclusion vi (Fig. 4f, k_b = 100 MN/m, constant c_b): the nominal damping shows a
@@ -140,10 +165,19 @@ def test_more_damping_lowers_and_shifts_the_mdd_peak(damping: tuple[studies.Tabl
     assert p["x1"]["mean_mdd_J"] < p["x2"]["mean_mdd_J"] < p["x4"]["mean_mdd_J"]
 
 
+@pytest.mark.slow
 def test_damping_benchmark_peak_at_sleeper_passing_resonance(damping: tuple[studies.Tables, dict]) -> None:
     rows = {r["kb_MN"]: r for r in damping[1]["resonance"]}
     stiff = rows[200.0]
-    assert stiff["uniform_energy_J_peak_kmh"] == pytest.approx(stiff["system_v1_kmh"], abs=10.0)
+    # Fig. 4(a) with converged harmonics (the uniform track's own solves): the largest peak of
+    # the stiff track's uniform E is at v = l_s f1(wheel/track) ...
+    u = damping[0]["uniform"]
+    u = u[u["kb_MN"] == 200.0]
+    assert u["converged"].mean() > 0.9
+    assert float(u.loc[u["uniform_energy_J"].idxmax(), "speed_kmh"]) == pytest.approx(stiff["system_v1_kmh"], abs=10.0)
+    # ... and the first peak is its second sleeper-passing harmonic, v = l_s f1 / 2 (which the
+    # pinned nh = 1 of the studies before issue 14 could not see: docs/REPRODUCTION.md, v).
+    assert stiff["uniform_energy_J_peak_kmh"] == pytest.approx(stiff["system_v1_kmh"] / 2, abs=10.0)
     m = damping[0]["measures"]
     # Away from the resonance the uniform track (r = 1) dissipates less than the track with
     # the degraded support (at the stiff track's resonance the defect detunes it slightly).
@@ -156,6 +190,7 @@ def test_damping_benchmark_peak_at_sleeper_passing_resonance(damping: tuple[stud
 # ---------------------------------------------------------------- Fig. 6: degraded count
 
 
+@pytest.mark.slow  # the module fixture: a coarse study, 20-60 s with automatic harmonics
 def test_more_degraded_supports_do_not_saturate_at_three_at_high_speed(count: tuple[studies.Tables, dict]) -> None:
     k = count[1]
     # The paper (conclusion iv): beyond 3 adjacent degraded supports MDD no longer changes,
@@ -224,7 +259,7 @@ def test_parameter_effects(parameters: tuple[studies.Tables, dict]) -> None:
 
 @pytest.mark.slow
 def test_design_chart_optimum(tmp_path: Path) -> None:
-    folder, t = studies.run_study("design-chart", tmp_path, res="coarse", jobs=JOBS, show_progress=False)
+    folder, t = studies.run_study("design-chart", tmp_path, res=COARSE, jobs=JOBS, show_progress=False)
     opt = t["optimum"]
     softest = min(studies.RESOLUTIONS["coarse"].design_pad_MN)
     # §3.6 (docs/REPRODUCTION.md, "Design charts"): at 300 km/h the softest pad minimises MDD
@@ -278,6 +313,7 @@ def test_design_agrees_with_independent_solves() -> None:
     assert d.curve["mdd_J"].iloc[-1] > 3 * d.mdd_min_J
     # design() solves the track it says: k_b = 50 MN/m is Table 1's nominal support, so the
     # softest point of its curve equals a solve of the nominal support with a 30 MN/m pad.
+    # (The softest point starts its chain cold: the very same solve.)
     soft = studies.solve_case(studies.Case(300.0, nominal=replace(NOMINAL_SUPPORT, pad_stiffness=30e6)))
     assert d.mdd_min_J == pytest.approx(soft["mdd_J"], rel=1e-9)
     # With a mild defect at 140 km/h an intermediate pad is best (docs/REPRODUCTION.md, design
@@ -287,15 +323,16 @@ def test_design_agrees_with_independent_solves() -> None:
     assert 60.0 < d.kp_opt_mdd_MN < 500.0
     at_opt = studies.solve_case(studies.Case(140.0, ratios=(0.75,), nominal=support_with_ballast(
         50.0, "constant_ratio", pad_stiffness=d.kp_opt_mdd_MN * N_PER_M_PER_MN_PER_M)))
-    assert at_opt["mdd_J"] == pytest.approx(d.mdd_min_J, rel=0.01)
+    assert at_opt["mdd_J"] == pytest.approx(d.mdd_min_J, rel=0.02)
 
 
 # ---------------------------------------------------------------- writer and CLI
 
 
+@pytest.mark.slow
 def test_study_cli_writes_png_csv_and_summary(tmp_path: Path) -> None:
     res = CliRunner().invoke(app, ["study", "stiffness-ratio", "--out", str(tmp_path), "--jobs", str(JOBS),
-                                   "--resolution", "coarse"])
+                                   "--resolution", "coarse", "--max-harmonics", "3"])
     assert res.exit_code == 0, res.output
     folder = tmp_path / "stiffness-ratio"
     for name in ("measures.csv", "resonance.csv", "stiffness_ratio.png", "summary.md", "key_numbers.json"):
@@ -325,18 +362,21 @@ def test_design_cli_json(tmp_path: Path) -> None:
     res = CliRunner().invoke(app, ["design", "--speed", "140", "--ballast-stiffness", "100", "--r", "0.5",
                                    "--points", "4", "--jobs", str(JOBS), "--json", "--out", str(tmp_path)])
     assert res.exit_code == 0, res.output
-    out = json.loads(res.output)
+    out = json.loads(res.output.splitlines()[0])  # stdout's JSON line (a note may follow on stderr)
     assert (out["speed_kmh"], out["ballast_stiffness_MN_per_m"], out["r"]) == (140.0, 100.0, 0.5)
     curve = out["curve"]
     assert len(curve["kp_MN"]) == 4
     # The curve is the track asked for: its ends equal independent solves (k_b = 100 MN/m,
-    # r = 0.5, the pad range of Table 1).
+    # r = 0.5, the pad range of Table 1): the first point exactly (its chain starts cold), the
+    # last within the two error estimates (its search started from the previous point's nh).
     for i, kp in ((0, 30.0), (-1, 1000.0)):
         assert curve["kp_MN"][i] == pytest.approx(kp)
         row = studies.solve_case(studies.Case(140.0, ratios=(0.5,), nominal=support_with_ballast(
             100.0, "constant_ratio", pad_stiffness=kp * N_PER_M_PER_MN_PER_M)))
-        assert curve["mdd_J"][i] == pytest.approx(row["mdd_J"], rel=1e-9)
-        assert curve["rms_J"][i] == pytest.approx(row["rms_J"], rel=1e-9)
+        rel = 1e-9 if i == 0 else 2 * (row["error_estimate"] + curve["error_estimate"][i])
+        assert curve["mdd_J"][i] == pytest.approx(row["mdd_J"], rel=rel)
+        assert curve["rms_J"][i] == pytest.approx(row["rms_J"], rel=rel)
+    assert len(curve["converged"]) == len(curve["error_estimate"]) == len(curve["sleeper_harmonics"]) == 4
     # The reported optima are those of the printed curve, each for its own measure.
     kp = np.array(curve["kp_MN"])
     assert (out["pad_stiffness_opt_mdd_MN_per_m"], out["mdd_min_J"]) == pytest.approx(
@@ -363,6 +403,119 @@ def test_solve_case_lengthens_the_wake_side_only_where_the_end_criterion_fails()
     assert row["mdd_J"] == pytest.approx(fixed["mdd_J"], rel=0.05)
     # The nominal track at 300 km/h needs no lengthening.
     assert studies.solve_case(studies.Case(300.0))["n3_period"] == studies.N3
+
+
+# ---------------------------------------------------------------- checked harmonics (issue 14)
+
+#: Off the nominal track: k_b = 100 MN/m with constant ballast damping, r = 0.75, 110 km/h; the
+#: old pinned nh = 1 is 3.5 % off there (docs/REPRODUCTION.md, "What changed with checked
+#: harmonics").
+OFF_NOMINAL = studies.Case(110.0, ratios=(0.75,), nominal=support_with_ballast(100.0, "constant"),
+                           damping_model="constant", keep_energy=True)
+
+
+def _fine(case: studies.Case, nh: int = 8) -> np.ndarray:
+    """E_i over the row's window at nh pinned (one pass: the estimate of its own truncation is
+    not needed here) [J]."""
+    track = case.track()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)  # nh = 8's own estimate is pessimistic here
+        res = solve(track, case.wheel, kmh_to_m_per_s(case.speed_kmh), SolverSettings(harmonics=nh, histories=False),
+                    truncation_estimate=0.0)
+    return res.energy[: case.n1 + len(case.ratios) + case.n3]
+
+
+def _within(row: dict, fine: np.ndarray, slack: float) -> bool:
+    """Every E_i of ``row`` within its own 0.5 % tolerance plus ``slack`` of ``fine`` [-]."""
+    return bool(np.max(np.abs(np.array(row["energy_J"]) / fine - 1.0)) <= studies.END_TOLERANCE + slack)
+
+
+def test_a_study_row_off_the_nominal_track_is_within_tolerance_or_flagged() -> None:
+    # The reference is nh = 8: its own truncation error here is ~0.1 % against nh = 12 (the
+    # estimate says <= 0.7 %, pessimistic by design), so a converged row must lie within its
+    # 0.5 % tolerance + 0.2 % of it. A row outside that must be flagged converged = False.
+    fine = _fine(OFF_NOMINAL)
+    row = studies.solve_case(OFF_NOMINAL)
+    assert row["converged"] == (row["error_estimate"] <= studies.END_TOLERANCE)
+    if row["converged"]:
+        assert _within(row, fine, 0.002)
+    assert row["sleeper_harmonics"] > 1
+    # The pinned nh = 1 of the studies before issue 14: 3.5 % off, and flagged.
+    old = studies.solve_case(replace(OFF_NOMINAL, harmonics=1))
+    assert np.max(np.abs(np.array(old["energy_J"]) / fine - 1.0)) > 0.03
+    assert not old["converged"]
+    assert old["error_estimate"] > 0.03
+    # The automatic row is nearer the fine solve than the old one, and its estimate covers its
+    # true error (the estimate is an upper estimate, docs/MODEL.md).
+    err = float(np.max(np.abs(np.array(row["energy_J"]) / fine - 1.0)))
+    assert err < 0.01
+    assert err <= row["error_estimate"] + 0.002
+
+
+def test_a_converged_study_row_agrees_with_a_fine_solve() -> None:
+    # The nominal track at 140 km/h, r = 0.25 (Fig. 5): the automatic choice converges (nh = 3)
+    # and every E_i is within 0.5 % (+ nh = 8's own ~0.1 %) of nh = 8.
+    case = studies.Case(140.0, keep_energy=True)
+    row = studies.solve_case(case)
+    assert row["converged"]
+    assert row["sleeper_harmonics"] >= 2
+    assert _within(row, _fine(case), 0.002)
+
+
+def test_carried_harmonics_give_the_energies_of_independent_solves() -> None:
+    # Along a family (one curve over speed) each search starts one below the previous nh:
+    # every row is checked as a single solve, so it agrees with an independent automatic solve
+    # within the two error estimates (each within the 0.5 % tolerance of the truth).
+    family = studies.speed_cases((130.0, 140.0), keep_energy=True)
+    carried = solve_chain(family)
+    for case, row in zip(family, carried, strict=True):
+        alone = studies.solve_case(case)
+        assert row["converged"]
+        assert alone["converged"]
+        assert row["sleeper_harmonics"] >= alone["sleeper_harmonics"] - 1
+        e, e0 = np.array(row["energy_J"]), np.array(alone["energy_J"])
+        np.testing.assert_allclose(e, e0, rtol=row["error_estimate"] + alone["error_estimate"])
+        assert row["mdd_J"] == pytest.approx(alone["mdd_J"], abs=2 * (row["error_estimate"] + alone["error_estimate"])
+                                             * e.max())
+    # The first case of a chain starts cold: exactly the independent solve.
+    assert carried[0]["energy_J"] == studies.solve_case(family[0])["energy_J"]
+
+
+def test_design_off_nominal_is_within_tolerance_or_flagged() -> None:
+    # trackdeg design on a stiff subgrade (k_b = 100 MN/m), mild defect, 110 km/h: every point
+    # of the curve is converged and within 0.5 % (+ 0.2 %, nh = 8's own error) of nh = 8, or
+    # flagged; the flags reach the JSON.
+    d = studies.design(110.0, 100.0, ratio=0.75, points=3, jobs=JOBS, show_progress=False)
+    c = d.curve
+    assert {"converged", "error_estimate", "sleeper_harmonics"} <= set(c.columns)
+    assert d.converged == bool(c["converged"].all())
+    out = d.to_dict()
+    assert out["not_converged_points"] == int((~c["converged"]).sum())
+    assert out["curve"]["converged"] == c["converged"].tolist()
+    kp = float(c["kp_MN"].iloc[0])
+    case = studies.Case(110.0, ratios=(0.75,), keep_energy=True, nominal=support_with_ballast(
+        100.0, "constant_ratio", pad_stiffness=kp * N_PER_M_PER_MN_PER_M))
+    fine = _fine(case)
+    row = studies.solve_case(case)
+    assert c["mdd_J"].iloc[0] == pytest.approx(row["mdd_J"], rel=1e-9)  # the first point starts cold
+    if bool(c["converged"].iloc[0]):
+        assert _within(row, fine, 0.002)
+    else:
+        assert c["error_estimate"].iloc[0] > studies.END_TOLERANCE
+
+
+def test_study_summary_flags_rows_that_are_not_converged(tmp_path: Path) -> None:
+    # A flagged row is visible: the column, the key numbers and a note in summary.md.
+    row = studies.solve_case(replace(OFF_NOMINAL, harmonics=1, keep_energy=False, labels=(("kb_MN", 100.0),)))
+    import pandas as pd
+
+    tables = {"measures": pd.DataFrame([row])}
+    from trackdeg.studies.files import _convergence_note, convergence_summary
+
+    assert convergence_summary(tables)["measures"]["not_converged"] == 1
+    note = "".join(_convergence_note("stiffness-ratio", tables))
+    assert "Not converged: 1 row" in note
+    assert "--max-harmonics" in note
 
 
 def test_every_study_is_registered_under_its_cli_name() -> None:

@@ -17,7 +17,7 @@ import typer
 
 from trackdeg.cli.app import app, fail
 from trackdeg.core.params import RAIL_PROFILES, TABLE1
-from trackdeg.studies.cases import NOMINAL_RAIL, PAD_RANGE_MN
+from trackdeg.studies.cases import NOMINAL_RAIL, PAD_RANGE_MN, STUDY_MAX_HARMONICS
 from trackdeg.studies.names import STUDY_NAMES
 
 
@@ -29,12 +29,23 @@ def study(
     resolution: Annotated[
         str, typer.Option(help="full (10-300 km/h in 5 km/h steps) or coarse (a quick look).")
     ] = "full",
+    max_harmonics: Annotated[
+        int, typer.Option(help="Largest sleeper harmonics nh of the automatic, checked choice; rows needing more "
+                          "are flagged converged=False (the solver allows up to 24).")
+    ] = STUDY_MAX_HARMONICS,
 ) -> None:
-    """Reproduce a figure of the paper: PNG + CSV + summary.md in OUT/NAME/."""
+    """Reproduce a figure of the paper: PNG + CSV + summary.md in OUT/NAME/.
+
+    Every solve takes the solver's automatic, truncation-checked harmonics (up to
+    --max-harmonics), carried along each curve; every row carries converged, error_estimate
+    and sleeper_harmonics, and summary.md counts the rows that are not converged.
+    """
     import os
+    from dataclasses import replace
 
     from trackdeg.errors import ParameterError
     from trackdeg.studies import RESOLUTIONS, run_study
+    from trackdeg.studies.cases import not_converged
 
     names = list(STUDY_NAMES) if name == "all" else [name]
     if name != "all" and name not in STUDY_NAMES:
@@ -43,15 +54,22 @@ def study(
         raise fail(f"--resolution: unknown {resolution!r}; valid: {', '.join(RESOLUTIONS)}")
     if jobs < 0:
         raise fail(f"--jobs: must be >= 0 (0 = all cores), got {jobs}")
+    if max_harmonics < 1:
+        raise fail(f"--max-harmonics: must be >= 1, got {max_harmonics}")
+    res = replace(RESOLUTIONS[resolution], max_harmonics=max_harmonics)
     jobs = jobs or (os.cpu_count() or 1)
     t_all = time.perf_counter()
     for n in names:
         t0 = time.perf_counter()
         try:
-            folder, _ = run_study(n, out, res=resolution, jobs=jobs)
+            folder, tables = run_study(n, out, res=res, jobs=jobs)
         except ParameterError as exc:
             raise fail(str(exc)) from exc
         typer.echo(f"{n}: {time.perf_counter() - t0:.0f} s -> {folder}/summary.md")
+        bad = not_converged(tables)
+        if bad:
+            typer.echo(f"note: {n}: {sum(bad.values())} row(s) not converged "
+                       f"({', '.join(f'{t}.csv: {k}' for t, k in bad.items())}); see summary.md", err=True)
     if len(names) > 1:
         typer.echo(f"all studies: {time.perf_counter() - t_all:.0f} s")
 
@@ -68,6 +86,10 @@ def design(
     pad_min: Annotated[float, typer.Option(help="Lowest pad stiffness [MN/m].")] = PAD_RANGE_MN[0],
     pad_max: Annotated[float, typer.Option(help="Highest pad stiffness [MN/m].")] = PAD_RANGE_MN[1],
     points: Annotated[int, typer.Option(help="Pad stiffnesses on the curve (log-spaced).")] = 25,
+    max_harmonics: Annotated[
+        int, typer.Option(help="Largest sleeper harmonics nh of the automatic, checked choice; points needing "
+                          "more are flagged not converged.")
+    ] = STUDY_MAX_HARMONICS,
     jobs: Annotated[int, typer.Option(help="Worker processes (default: all cores).")] = 0,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
     out: Annotated[
@@ -78,6 +100,8 @@ def design(
 
     The design chart of §3.6 in the paper for one speed and ballast stiffness: MDD and RMS
     over pad stiffness, with one degraded support of ratio r (constant damping ratio).
+    Harmonics are the solver's automatic, checked choice (up to --max-harmonics); points
+    whose error estimate exceeds 0.5 % are marked and noted.
     """
     import os
 
@@ -95,7 +119,7 @@ def design(
     try:
         result = run_design(
             speed, ballast_stiffness, ratio=r, pad_range_MN=(pad_min, pad_max), points=points,
-            rail=rail_profile(rail), wheel=Wheel(unsprung_mass=unsprung_mass),
+            rail=rail_profile(rail), wheel=Wheel(unsprung_mass=unsprung_mass), max_harmonics=max_harmonics,
             jobs=jobs or (os.cpu_count() or 1), show_progress=not as_json,
         )
     except ParameterError as exc:
@@ -106,17 +130,26 @@ def design(
         out.mkdir(parents=True, exist_ok=True)
         result.curve.to_csv(out / "design.csv", index=False)
         plot_design(result, out / "design.png")
+    flagged = int((~result.curve["converged"].astype(bool)).sum())
+    note = (f"note: {flagged} of {len(result.curve)} points not converged (error estimate above 0.5 %; "
+            f"column converged, error_estimate); a higher --max-harmonics may converge them") if flagged else ""
     if as_json:
         typer.echo(json.dumps(result.to_dict()))
+        if note:
+            typer.echo(note, err=True)
         return
     typer.echo(f"{speed:g} km/h, k_b = {ballast_stiffness:g} MN/m, r = {r:g}, {rail}, m_w = {unsprung_mass:g} kg")
-    typer.echo(f"{'k_p [MN/m]':>11} {'MDD [J]':>9} {'RMS [J]':>9}")
-    for kp, mdd, rms in zip(result.curve["kp_MN"], result.curve["mdd_J"], result.curve["rms_J"], strict=True):
-        typer.echo(f"{kp:11.1f} {mdd:9.4f} {rms:9.4f}")
+    typer.echo(f"{'k_p [MN/m]':>11} {'MDD [J]':>9} {'RMS [J]':>9} {'nh':>3} {'error':>7}")
+    c = result.curve
+    for kp, mdd, rms, nh, err, ok in zip(c["kp_MN"], c["mdd_J"], c["rms_J"], c["sleeper_harmonics"],
+                                         c["error_estimate"], c["converged"], strict=True):
+        typer.echo(f"{kp:11.1f} {mdd:9.4f} {rms:9.4f} {nh:3d} {err:7.2%}{'' if ok else '  NOT CONVERGED'}")
     typer.echo(f"pad stiffness minimising MDD: {result.kp_opt_mdd_MN:.0f} MN/m (MDD {result.mdd_min_J:.4f} J)")
     typer.echo(f"pad stiffness minimising RMS: {result.kp_opt_rms_MN:.0f} MN/m (RMS {result.rms_min_J:.4f} J)")
     for label, k in (("MDD", result.kp_opt_mdd_MN), ("RMS", result.kp_opt_rms_MN)):
         if k <= pad_min * 1.0001 or k >= pad_max * 0.9999:
             typer.echo(f"note: the {label} optimum lies at the end of the range searched", err=True)
+    if note:
+        typer.echo(note, err=True)
     if out is not None:
         typer.echo(f"curve: {out / 'design.csv'}, figure: {out / 'design.png'}")

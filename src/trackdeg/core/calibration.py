@@ -77,6 +77,7 @@ def solve_with_clean_ends(
     tolerance: float,
     max_extensions: int,
     upstream: bool = True,
+    start_harmonics: int | None = None,
 ) -> tuple[Result, int, int]:
     """Solve the period ``build(n1, n3)``, lengthening it until its ends are clean (§3.2 in [1]).
 
@@ -103,6 +104,9 @@ def solve_with_clean_ends(
         Largest number of lengthenings (0: one solve, no lengthening) [-].
     upstream : bool
         Lengthen N1 as well as N3 (default); False grows only the wake side N3.
+    start_harmonics : int, optional
+        Automatic harmonics: the nh every solve's search starts at
+        (:func:`trackdeg.core.solver.solve`; a family of cases carries it from one to the next).
 
     Returns
     -------
@@ -113,7 +117,7 @@ def solve_with_clean_ends(
     while True:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", ConvergenceWarning)
-            result = solve(build(n1, n3), wheel, speed, settings)
+            result = solve(build(n1, n3), wheel, speed, settings, start_harmonics=start_harmonics)
         if attempt >= max_extensions or end_deviation(result.energy, result.uniform_energy) <= tolerance:
             for w in caught:
                 warnings.warn(w.message, w.category, stacklevel=2)

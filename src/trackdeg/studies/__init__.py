@@ -4,7 +4,8 @@ Modules, bottom up:
 
 - :mod:`~trackdeg.studies.names` the study names (no numerics; the CLI's help);
 - :mod:`~trackdeg.studies.cases` the grids (:class:`Resolution`), one solve (:class:`Case`,
-  :func:`solve_case`) and many in parallel (:func:`run_cases`);
+  :func:`solve_case`), a family carrying its harmonics (:func:`solve_chain`) and many in
+  parallel (:func:`run_cases`); every solve with the solver's automatic, checked harmonics;
 - :mod:`~trackdeg.studies.analysis` resonances, peaks and look-ups on the tables;
 - :mod:`~trackdeg.studies.figs_3_to_5` (Figs. 3-5), :mod:`~trackdeg.studies.figs_6_to_8`
   (Figs. 6-8), :mod:`~trackdeg.studies.chart` (Figs. 9-10 and ``trackdeg design``): each
@@ -35,6 +36,11 @@ _EXPORTS = {
     "resolution": "trackdeg.studies.cases",
     "run_cases": "trackdeg.studies.cases",
     "solve_case": "trackdeg.studies.cases",
+    "solve_chain": "trackdeg.studies.cases",
+    "speed_cases": "trackdeg.studies.cases",
+    "not_converged": "trackdeg.studies.cases",
+    "STUDY_MAX_HARMONICS": "trackdeg.studies.cases",
+    "convergence_summary": "trackdeg.studies.files",
     "first_peak": "trackdeg.studies.analysis",
     "nearest": "trackdeg.studies.analysis",
     "value_at": "trackdeg.studies.analysis",

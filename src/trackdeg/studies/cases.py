@@ -1,10 +1,24 @@
 """The case runner of the studies: grids (:class:`Resolution`), one solve (:class:`Case`,
-:func:`solve_case`) and many in parallel (:func:`run_cases`).
+:func:`solve_case`), a family of solves carrying its harmonic count (:func:`solve_chain`) and
+many in parallel (:func:`run_cases`).
 
 Numerical choices, the same in every study unless a study says otherwise
 --------------------------------------------------------------------------
-- ``SolverSettings(harmonics=1)``: nh = 1 keeps every E_i within 0.5 % of nh = 8
-  (tests/test_model.py; the ``convergence`` study shows it again at 300 km/h).
+- Harmonics: the solver's automatic, truncation-checked choice (``SolverSettings()`` with
+  ``harmonics=None``; docs/MODEL.md, "The error of a result") with ``max_harmonics`` =
+  :data:`STUDY_MAX_HARMONICS` (the studies' cost cap; ``Resolution.max_harmonics``,
+  ``trackdeg study --max-harmonics``; Fig. 4(a)'s uniform track, a cheap one-support period,
+  gets the solver's full range). Along a family of cases whose physics
+  changes slowly (the speeds of one curve; the pad stiffnesses of one design curve) the nh
+  found for one case is carried to the next as ``start_harmonics`` (one below it, as
+  :func:`trackdeg.pipeline.sweep.sweep` does), each solve checked exactly as a single solve.
+  Every row carries ``converged``, ``error_estimate`` (quadrature + truncation + period [-])
+  and ``sleeper_harmonics``; a row whose estimate exceeds the 0.5 % tolerance within the cap
+  (stiff subgrades with constant ballast damping need nh = 10-23) is kept, flagged
+  ``converged = False``, and counted in the study's summary. Before issue 14 every study
+  pinned nh = 1, which is within 0.5 % of nh = 8 near the nominal track only (3.5 % off at
+  k_b = 100 MN/m with constant damping, r = 0.75, 110 km/h). The convergence study (Fig. 3)
+  pins nh = 1, 2, 4, 8 on purpose: it studies nh.
 - Fixed section lengths N1 = 7, N3 = 35 (N = 43 with one degraded support) for every parameter
   set and speed, so that RMS (Eq. (43) in [1], taken over the whole period: N_e = N, see
   docs/MODEL.md) is averaged over the same length in every curve of a figure. Every row carries
@@ -27,7 +41,7 @@ References
 from __future__ import annotations
 
 import warnings
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Hashable, Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
@@ -59,8 +73,16 @@ if TYPE_CHECKING:
 #: Section lengths used by every study [-] (see the module docstring).
 N1 = 7
 N3 = 35
-#: Sleeper-spacing harmonics nh of every study [-].
-HARMONICS = 1
+#: Sleeper-spacing harmonics nh of every study [-]: ``None``, the solver's automatic,
+#: truncation-checked choice (pinned nh = 1 before issue 14).
+HARMONICS: int | None = None
+#: ``max_harmonics`` of the studies' automatic choice [-]: results at nh <= 5, each checked
+#: against a pass at nh + 1 <= 6 (the cost of a pass grows like nh^3; rows that need more are
+#: flagged ``converged = False``; the nominal track needs 2-3, except below ~25 km/h).
+#: ``trackdeg study --max-harmonics``, ``trackdeg design --max-harmonics``.
+STUDY_MAX_HARMONICS = 6
+#: Longest run of a family solved in one process, carrying its nh (:func:`run_cases`) [-].
+CHAIN_LENGTH = 10
 #: Tolerance of the §3.2 end criterion [-] (the solver's default tolerance).
 END_TOLERANCE = 0.005
 #: How often :func:`solve_case` lengthens N3 (x1.5 each) when the end criterion fails [-].
@@ -139,6 +161,13 @@ class Resolution:
         nh values of the convergence study [-].
     design_points : int
         Pad stiffnesses of :func:`trackdeg.studies.chart.design` [-].
+    max_harmonics : int
+        Largest nh of the automatic harmonic choice of every solve [-] (default
+        :data:`STUDY_MAX_HARMONICS`; rows that need more are flagged ``converged = False``).
+    uniform_max_harmonics : int
+        The same for the one-support uniform tracks of Fig. 4(a) [-] (default the solver's
+        ``max_harmonics``, 24: cheap on one support; a stiff subgrade with constant damping
+        needs nh = 9 at its resonance).
     """
 
     name: str
@@ -154,6 +183,8 @@ class Resolution:
     convergence_lengths: tuple[tuple[int, int], ...] = ((3, 10), (5, 15), (7, 25), (7, 35), (10, 50))
     convergence_harmonics: tuple[int, ...] = (1, 2, 4, 8)
     design_points: int = 25
+    max_harmonics: int = STUDY_MAX_HARMONICS
+    uniform_max_harmonics: int = SolverSettings().max_harmonics
 
 
 def _grid(start: float, stop: float, step: float) -> tuple[float, ...]:
@@ -235,8 +266,10 @@ class Case:
     damping_model : {"constant_ratio", "constant"}
     n1, n3 : int
         Nominal supports before / after the degraded ones [-].
-    harmonics : int
-        nh [-].
+    harmonics : int or None
+        nh [-]; ``None`` (default): the solver's automatic, checked choice.
+    max_harmonics : int
+        Largest nh of the automatic choice [-].
     keep_energy : bool
         Keep E_i of every support in the row (``energy_J``, a list).
     extend : bool
@@ -254,7 +287,8 @@ class Case:
     damping_model: DampingModel = "constant_ratio"
     n1: int = N1
     n3: int = N3
-    harmonics: int = HARMONICS
+    harmonics: int | None = HARMONICS
+    max_harmonics: int = STUDY_MAX_HARMONICS
     keep_energy: bool = False
     extend: bool = True
     labels: tuple[tuple[str, Any], ...] = ()
@@ -274,15 +308,18 @@ class Case:
         return replace(self, n1=n1, n3=n3).track()
 
 
-def solve_case(case: Case) -> dict[str, Any]:
+def solve_case(case: Case, start_harmonics: int | None = None) -> dict[str, Any]:
     """Solve one :class:`Case`; the row of the study's table.
 
-    The indicators (Eqs. (43)-(46) in [1]) are taken over the window N_e of the case's
+    The energies E_i are those of Eq. (42) in [1] at the case's harmonics: the solver's
+    automatic, checked choice (``case.harmonics`` None, at most ``case.max_harmonics``,
+    starting at ``start_harmonics``: :func:`solve_chain`) or ``case.harmonics`` pinned (still
+    checked). The indicators (Eqs. (43)-(46) in [1]) are taken over the window N_e of the case's
     N1 + N2 + N3 supports (the same in every row of a study). If the §3.2 end criterion fails
     (E at either end of the period more than :data:`END_TOLERANCE` off the uniform value) and
     ``case.extend``, the period is lengthened behind the defect only (N3 x1.5, up to
-    :data:`MAX_EXTENSIONS` times; :func:`trackdeg.core.calibration.solve_with_clean_ends`) and
-    the indicators are taken over the same window of the longer period.
+    :data:`MAX_EXTENSIONS` times) and the indicators are taken over the same window of the
+    longer period.
 
     Returns
     -------
@@ -291,21 +328,26 @@ def solve_case(case: Case) -> dict[str, Any]:
         ``dd_degraded_J`` (|DD| after the last degraded support), ``uniform_energy_J`` [J],
         ``mdd_offset`` (DD index of MDD minus N1: 0 = between the first degraded support and
         the next) [-], ``end_deviation`` (§3.2 end criterion of the period solved) [-],
-        ``converged``, ``n_supports`` (N_e) and ``n3_period`` (N3 of the period solved) [-];
-        ``energy_J`` (E_i over the window [J]) with ``case.keep_energy``.
+        ``converged`` (the solver's verdict: ``error_estimate`` within the 0.5 % tolerance),
+        ``error_estimate`` (quadrature + harmonic truncation + period, relative on every E_i)
+        [-], ``sleeper_harmonics`` (nh of the result) [-], ``truncation_error`` [-],
+        ``n_supports`` (N_e) and ``n3_period`` (N3 of the period solved) [-]; ``energy_J``
+        (E_i over the window [J]) with ``case.keep_energy``.
     """
-    settings = SolverSettings(harmonics=case.harmonics, histories=False)
+    settings = SolverSettings(harmonics=case.harmonics, max_harmonics=case.max_harmonics, histories=False)
     window = case.n1 + len(case.ratios) + case.n3 if case.ratios else 1
-    speed = kmh_to_m_per_s(case.speed_kmh)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
+        start = start_harmonics if case.harmonics is None else None
         if case.ratios:
             res, _, n3 = solve_with_clean_ends(
-                case.period, case.n1, case.n3, case.wheel, speed, settings,
+                case.period, case.n1, case.n3, case.wheel, kmh_to_m_per_s(case.speed_kmh), settings,
                 tolerance=END_TOLERANCE, max_extensions=MAX_EXTENSIONS if case.extend else 0, upstream=False,
+                start_harmonics=start,
             )
         else:
-            res, n3 = solve(case.track(), case.wheel, speed, settings), case.n3
+            res, n3 = solve(case.track(), case.wheel, kmh_to_m_per_s(case.speed_kmh), settings,
+                            start_harmonics=start), case.n3
     u = res.uniform_energy
     energy = res.energy[:window]
     _, mdd, mdd_index, rms, rms_dd = indicators(energy)
@@ -320,6 +362,9 @@ def solve_case(case: Case) -> dict[str, Any]:
         mdd_offset=(mdd_index - case.n1) if case.ratios else 0,
         end_deviation=end_deviation(res.energy, u),
         converged=bool(res.converged),
+        error_estimate=float(res.error_estimate),
+        sleeper_harmonics=int(res.settings["sleeper_harmonics"]),
+        truncation_error=float(res.settings["truncation_error"]),
         n_supports=window,
         n3_period=n3,
     )
@@ -328,11 +373,47 @@ def solve_case(case: Case) -> dict[str, Any]:
     return row
 
 
+def solve_chain(cases: Sequence[Case]) -> list[dict[str, Any]]:
+    """:func:`solve_case` of each case in order, the automatic harmonic count carried from one
+    to the next: each search starts one below the previous case's nh (the required nh changes
+    slowly along a family, e.g. over speed; :func:`trackdeg.pipeline.sweep.sweep`). Every row
+    is checked exactly as a single solve is; only where the search starts differs."""
+    rows: list[dict[str, Any]] = []
+    start: int | None = None
+    for case in cases:
+        row = solve_case(case, start)
+        rows.append(row)
+        start = max(1, int(row["sleeper_harmonics"]) - 1)
+    return rows
+
+
+def speed_family(case: Case) -> Hashable:
+    """The family of ``case`` along which :func:`run_cases` carries nh: everything but the
+    speed and the labels (one curve over speed)."""
+    return replace(case, speed_kmh=0.0, labels=())
+
+
+def chains(cases: Sequence[Case], family: Callable[[Case], Hashable] = speed_family,
+           length: int = CHAIN_LENGTH) -> list[list[int]]:
+    """The indices of ``cases`` grouped by ``family`` (in the order given), each family cut into
+    contiguous runs of at most ``length`` cases [-]."""
+    groups: dict[Hashable, list[int]] = {}
+    for i, c in enumerate(cases):
+        groups.setdefault(family(c), []).append(i)
+    return [g[a:a + length] for g in groups.values() for a in range(0, len(g), length)]
+
+
 def run_cases(
-    cases: Sequence[Case], *, jobs: int = 1, description: str = "solving", show_progress: bool = True
+    cases: Sequence[Case], *, jobs: int = 1, description: str = "solving", show_progress: bool = True,
+    family: Callable[[Case], Hashable] | None = speed_family, max_harmonics: int | None = None,
 ) -> pd.DataFrame:
     """:func:`solve_case` for every case over ``jobs`` processes, with a rich progress bar
     (on stderr, labelled ``description``; none when not ``show_progress``).
+
+    Cases of one ``family`` (default :func:`speed_family`: one curve over speed) are solved in
+    runs of up to :data:`CHAIN_LENGTH` by :func:`solve_chain`, carrying the automatic harmonic
+    count; ``family=None`` solves every case on its own. ``max_harmonics`` [-], if given,
+    replaces every case's cap of the automatic choice.
 
     Returns
     -------
@@ -343,11 +424,26 @@ def run_cases(
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+    cases = list(cases)
+    if max_harmonics is not None:
+        cases = [replace(c, max_harmonics=max_harmonics) for c in cases]
+    runs = chains(cases, family) if family is not None else [[i] for i in range(len(cases))]
     columns = (TextColumn("{task.description:<28}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     with Progress(*columns, console=Console(stderr=True), disable=not show_progress) as bar:
-        task = bar.add_task(description, total=len(cases))
-        rows = parallel_map(solve_case, list(cases), jobs, lambda n: bar.advance(task, n))
+        task = bar.add_task(description, total=len(runs))
+        solved = parallel_map(solve_chain, [[cases[i] for i in run] for run in runs], jobs,
+                              lambda n: bar.advance(task, n))
+    rows: list[dict[str, Any]] = [{} for _ in cases]
+    for run, out in zip(runs, solved, strict=True):
+        for i, row in zip(run, out, strict=True):
+            rows[i] = row
     return pd.DataFrame(rows)
+
+
+def not_converged(tables: Tables) -> dict[str, int]:
+    """Per table of a study with a ``converged`` column: how many rows are flagged not converged [-]."""
+    return {name: int((~df["converged"].astype(bool)).sum()) for name, df in tables.items()
+            if "converged" in df.columns and (~df["converged"].astype(bool)).any()}
 
 
 def speed_cases(speeds: Iterable[float], **kwargs: Any) -> list[Case]:

@@ -22,6 +22,7 @@ from trackdeg.errors import ParameterError
 from trackdeg.studies.cases import (
     NOMINAL_RAIL,
     PAD_RANGE_MN,
+    STUDY_MAX_HARMONICS,
     Case,
     Resolution,
     Tables,
@@ -66,9 +67,19 @@ def log_parabola_minimum(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     return float(np.exp(lmin)), float(a * lmin**2 + b * lmin + c)
 
 
+def pad_family(case: Case) -> tuple[float, tuple[float, ...], float]:
+    """The family of a design-chart case along which nh is carried: one curve over pad
+    stiffness (speed [km/h], ratios [-], k_b [N/m])."""
+    return (case.speed_kmh, case.ratios, case.nominal.ballast_stiffness)
+
+
 def design_chart(res: str | Resolution = "full", *, jobs: int = 1, show_progress: bool = True) -> Tables:
     """Figs. 9-10 of [1]: MDD and RMS over k_b 30-200 MN/m x k_p 30-1000 MN/m at 80, 140 and
     300 km/h, for each r; the pad stiffness that minimises each, per k_b, speed and r.
+
+    Harmonics: the solver's automatic, checked choice (up to ``res.max_harmonics``), carried
+    along each curve over k_p (:func:`pad_family`); non-converged rows are flagged
+    (``converged``) and their count is in the key numbers.
 
     Returns
     -------
@@ -86,7 +97,8 @@ def design_chart(res: str | Resolution = "full", *, jobs: int = 1, show_progress
              labels=(("kb_MN", kb), ("kp_MN", kp), ("r", ratio)))
         for v in r.design_speeds_kmh for ratio in r.ratios for kb in r.design_ballast_MN for kp in r.design_pad_MN
     ]
-    grid = run_cases(cases, jobs=jobs, description="design-chart", show_progress=show_progress)
+    grid = run_cases(cases, jobs=jobs, description="design-chart", show_progress=show_progress,
+                     family=pad_family, max_harmonics=r.max_harmonics)
     rows = []
     for (kb, ratio, v), g in grid.groupby(["kb_MN", "r", "speed_kmh"]):
         g = g.sort_values("kp_MN")
@@ -142,7 +154,8 @@ class DesignResult:
     mdd_min_J, rms_min_J : float
         The minima [J].
     curve : pandas.DataFrame
-        kp_MN and the measures of every solve (rms_J, mdd_J, ...).
+        kp_MN and the measures of every solve (rms_J, mdd_J, ..., ``converged``,
+        ``error_estimate`` [-], ``sleeper_harmonics`` [-]).
     """
 
     speed_kmh: float
@@ -154,6 +167,11 @@ class DesignResult:
     rms_min_J: float
     curve: pd.DataFrame
 
+    @property
+    def converged(self) -> bool:
+        """Whether every solve of the curve is converged (error estimate within 0.5 %)."""
+        return bool(self.curve["converged"].all())
+
     def to_dict(self) -> dict[str, Any]:
         """JSON form (``trackdeg design --json``)."""
         return {
@@ -164,7 +182,10 @@ class DesignResult:
             "mdd_min_J": self.mdd_min_J,
             "pad_stiffness_opt_rms_MN_per_m": self.kp_opt_rms_MN,
             "rms_min_J": self.rms_min_J,
-            "curve": self.curve[["kp_MN", "mdd_J", "rms_J", "mdd_offset"]].to_dict(orient="list"),
+            "converged": self.converged,
+            "not_converged_points": int((~self.curve["converged"].astype(bool)).sum()),
+            "curve": self.curve[["kp_MN", "mdd_J", "rms_J", "mdd_offset", "converged", "error_estimate",
+                                 "sleeper_harmonics"]].to_dict(orient="list"),
         }
 
 
@@ -178,6 +199,7 @@ def design(
     rail: Rail = NOMINAL_RAIL,
     wheel: Wheel | None = None,
     nominal: Support = NOMINAL_SUPPORT,
+    max_harmonics: int = STUDY_MAX_HARMONICS,
     jobs: int = 1,
     show_progress: bool = True,
 ) -> DesignResult:
@@ -186,6 +208,11 @@ def design(
     Table 1's 30-1000 MN/m) at ``speed_kmh`` [km/h] and ballast stiffness ``ballast_stiffness_MN`` [MN/m]
     (damping at the nominal ratio c_b/k_b), with one degraded support of ratio ``ratio`` [-];
     the minimising pad stiffness of each (:func:`log_parabola_minimum`).
+
+    Every solve takes the solver's automatic, checked harmonics (at most ``max_harmonics``
+    [-]), carried along the curve from one pad stiffness to the next; a point whose error
+    estimate exceeds the 0.5 % tolerance is flagged in ``curve["converged"]``
+    (:attr:`DesignResult.converged`).
 
     Raises
     ------
@@ -197,6 +224,8 @@ def design(
         raise ParameterError("pad_range", f"need 0 < low < high [MN/m], got {pad_range_MN}")
     if points < 3:
         raise ParameterError("points", f"need at least 3, got {points}")
+    if max_harmonics < 1:
+        raise ParameterError("max_harmonics", f"must be >= 1, got {max_harmonics}")
     if not 0 < ratio <= 1:
         raise ParameterError("r", f"stiffness ratio must be in (0, 1], got {ratio}")
     base = nominal.with_ballast_stiffness(ballast_stiffness_MN * N_PER_M_PER_MN_PER_M, "constant_ratio")
@@ -204,7 +233,8 @@ def design(
     cases = [Case(float(speed_kmh), ratios=(ratio,),
                   nominal=replace(base, pad_stiffness=float(kp) * N_PER_M_PER_MN_PER_M),
                   rail=rail, wheel=wheel or Wheel(), labels=(("kp_MN", float(kp)),)) for kp in kps]
-    curve = run_cases(cases, jobs=jobs, description="design", show_progress=show_progress)
+    curve = run_cases(cases, jobs=jobs, description="design", show_progress=show_progress, family=pad_family,
+                      max_harmonics=max_harmonics)
     kmdd, mdd = log_parabola_minimum(kps, curve["mdd_J"].to_numpy())
     krms, rms = log_parabola_minimum(kps, curve["rms_J"].to_numpy())
     return DesignResult(float(speed_kmh), float(ballast_stiffness_MN), float(ratio), kmdd, mdd, krms, rms, curve)

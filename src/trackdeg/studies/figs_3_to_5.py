@@ -30,7 +30,6 @@ from trackdeg.core.solver import solve
 from trackdeg.errors import ConvergenceWarning
 from trackdeg.studies.analysis import first_peak, linearity, nearest, resonance_row, value_at
 from trackdeg.studies.cases import (
-    HARMONICS,
     N1,
     N3,
     NOMINAL_RAIL,
@@ -57,6 +56,11 @@ def convergence(res: str | Resolution = "full", *, jobs: int = 1, show_progress:
     increasing N1/N3 (nh = 1) and increasing nh (N1 = 7, N3 = 35), with the uniform track;
     the automatically chosen settings (calibrated N1/N3, the solver's automatic nh) are
     added as variants of their own.
+
+    This study pins nh = 1, 2, 4, 8 on purpose: it studies the harmonic truncation (every
+    other study uses the solver's automatic, checked choice, :data:`~trackdeg.studies.cases.
+    HARMONICS`). Its pinned rows are checked all the same (``converged``, ``error_estimate``):
+    nh = 1 is flagged at 300 km/h (estimate 0.55 % > 0.5 %) although within 0.4 % of nh = 8.
 
     Returns
     -------
@@ -85,6 +89,9 @@ def convergence(res: str | Resolution = "full", *, jobs: int = 1, show_progress:
     harmonics = [(nh, "") for nh in r.convergence_harmonics]
     if auto_nh not in r.convergence_harmonics:
         harmonics.append((auto_nh, " (automatic)"))
+    auto_case = Case(speed, keep_energy=True, extend=False, max_harmonics=SolverSettings().max_harmonics,
+                     labels=(("variant", f"N1={N1}, N3={N3}, automatic nh (the studies' setting)"),
+                             ("family", "automatic"), ("n1", N1), ("n3", N3), ("nh", 0)))
     cases = [
         Case(speed, n1=n1, n3=n3, harmonics=1, keep_energy=True, extend=False,
              labels=(("variant", f"N1={n1}, N3={n3}, nh=1{tag}"), ("family", "lengths"), ("n1", n1), ("n3", n3),
@@ -95,8 +102,9 @@ def convergence(res: str | Resolution = "full", *, jobs: int = 1, show_progress:
              labels=(("variant", f"N1={N1}, N3={N3}, nh={nh}{tag}"), ("family", "harmonics"), ("n1", N1),
                      ("n3", N3), ("nh", nh)))
         for nh, tag in harmonics
-    ]
-    variants = run_cases(cases, jobs=jobs, description="convergence", show_progress=show_progress)
+    ] + [auto_case]
+    variants = run_cases(cases, jobs=jobs, description="convergence", show_progress=show_progress, family=None)
+    variants["nh"] = variants["sleeper_harmonics"].where(variants["family"] == "automatic", variants["nh"])
     rows = []
     for _, v in variants.iterrows():
         for i, e in enumerate(v["energy_J"]):
@@ -106,8 +114,11 @@ def convergence(res: str | Resolution = "full", *, jobs: int = 1, show_progress:
     energy = pd.DataFrame(rows)
     changes = []
     for _, v in variants.iterrows():
-        fam = energy[energy["family"] == v["family"]]
-        ref_variant = fam.sort_values(["n3", "n1", "nh"]).iloc[-1]["variant"]
+        # the automatic variant against the largest pinned nh
+        fam = energy[energy["family"] == ("harmonics" if v["family"] == "automatic" else v["family"])]
+        if v["family"] == "automatic":
+            fam = pd.concat([fam, energy[energy["variant"] == v["variant"]]])
+        ref_variant = fam[fam["family"] != "automatic"].sort_values(["n3", "n1", "nh"]).iloc[-1]["variant"]
         ref = fam[fam["variant"] == ref_variant].set_index("offset")["energy_J"]
         mine = fam[fam["variant"] == v["variant"]].set_index("offset")["energy_J"]
         common = mine.index.intersection(ref.index)
@@ -117,19 +128,20 @@ def convergence(res: str | Resolution = "full", *, jobs: int = 1, show_progress:
         {"setting": "calibrated_n1", "value": c1}, {"setting": "calibrated_n3", "value": c3},
         {"setting": "auto_nh", "value": auto_nh},
         {"setting": "study_n1", "value": N1}, {"setting": "study_n3", "value": N3},
-        {"setting": "study_nh", "value": HARMONICS},
+        {"setting": "study_nh", "value": int(variants.loc[variants["family"] == "automatic", "nh"].iloc[0])},
     ])
     return {"energy": energy, "variants": variants, "chosen": chosen}
 
 
 def key_convergence(t: Tables) -> dict[str, Any]:
     """The key numbers of :func:`convergence`: the chosen settings, the end criterion of the
-    studies' N1/N3 [-], nh = 1 against the largest nh [-], MDD [J] and end deviation [-] per
-    variant."""
+    studies' N1/N3 [-], nh = 1 and the automatic nh against the largest nh [-], MDD [J], end
+    deviation [-] and error estimate [-] per variant."""
     v, ch = t["variants"], t["chosen"].set_index("setting")["value"]
     study = v[(v["n1"] == N1) & (v["n3"] == N3)]
     harm = v[v["family"] == "harmonics"]
     nh1 = harm[harm["nh"] == 1].iloc[0]
+    auto = v[v["family"] == "automatic"].iloc[0]
     return {
         "speed_kmh": CONVERGENCE_SPEED_KMH,
         "calibrated_n1": int(ch["calibrated_n1"]),
@@ -139,9 +151,15 @@ def key_convergence(t: Tables) -> dict[str, Any]:
         "study_n3": N3,
         "study_end_deviation": float(study["end_deviation"].min()),
         "nh1_max_change_vs_max_nh": float(nh1["max_change"]),
+        "nh1_error_estimate": float(nh1["error_estimate"]),
+        "nh1_converged": bool(nh1["converged"]),
+        "auto_max_change_vs_max_nh": float(auto["max_change"]),
+        "auto_error_estimate": float(auto["error_estimate"]),
+        "auto_mdd_J": float(auto["mdd_J"]),
         "max_nh": int(harm["nh"].max()),
         "mdd_J_by_variant": dict(zip(v["variant"], v["mdd_J"].round(4), strict=True)),
         "end_deviation_by_variant": dict(zip(v["variant"], v["end_deviation"].round(5), strict=True)),
+        "error_estimate_by_variant": dict(zip(v["variant"], v["error_estimate"].round(5), strict=True)),
     }
 
 
@@ -159,11 +177,18 @@ def damping_benchmark(res: str | Resolution = "full", *, jobs: int = 1, show_pro
     degraded support (r = 0.75) over k_b and speed, all four measures; MDD at
     k_b = 100 MN/m with c_b x1, x2, x4 (nominal and degraded supports alike).
 
+    Fig. 4(a), the uniform track, is solved on the uniform track itself (``uniform``: a
+    one-support period, cheap at any nh) with the solver's full automatic range
+    (``Resolution.uniform_max_harmonics``, default 24): a stiff subgrade with constant damping needs nh = 9 at its
+    resonance (k_b = 200 MN/m, 135 km/h) for 0.5 %; the hotspot rows stop at the studies' cap.
+
     Returns
     -------
     dict of pandas.DataFrame
         ``measures`` (kb_MN, speed_kmh, ...), ``damping`` (factor, speed_kmh, ...),
-        ``resonance`` (kb_MN, resonances and the first peak of each curve).
+        ``uniform`` (kb_MN, speed_kmh, uniform_energy_J, converged, ...) and ``resonance``
+        (kb_MN, resonances and the first peak of each curve; the uniform-E peak from
+        ``uniform``).
     """
     import pandas as pd
 
@@ -173,7 +198,15 @@ def damping_benchmark(res: str | Resolution = "full", *, jobs: int = 1, show_pro
         for c in speed_cases(r.speeds_kmh, ratios=(0.75,), nominal=support_with_ballast(kb, "constant"),
                              damping_model="constant", labels=(("kb_MN", kb),))
     ]
-    measures = run_cases(cases, jobs=jobs, description="damping-benchmark k_b", show_progress=show_progress)
+    measures = run_cases(cases, jobs=jobs, description="damping-benchmark k_b", show_progress=show_progress,
+                         max_harmonics=r.max_harmonics)
+    cases = [
+        c for kb in r.ballast_stiffness_MN
+        for c in speed_cases(r.speeds_kmh, ratios=(), nominal=support_with_ballast(kb, "constant"),
+                             damping_model="constant", labels=(("kb_MN", kb),))
+    ]
+    uniform = run_cases(cases, jobs=jobs, description="damping-benchmark uniform", show_progress=show_progress,
+                        max_harmonics=max(r.max_harmonics, r.uniform_max_harmonics))
     base = support_with_ballast(DAMPING_FACTOR_KB_MN, "constant")
     cases = [
         c for f in DAMPING_FACTORS
@@ -181,31 +214,64 @@ def damping_benchmark(res: str | Resolution = "full", *, jobs: int = 1, show_pro
                              nominal=replace(base, ballast_damping=base.ballast_damping * f),
                              damping_model="constant", labels=(("factor", f),))
     ]
-    damping = run_cases(cases, jobs=jobs, description="damping-benchmark c_b", show_progress=show_progress)
-    rows = [resonance_row(support_with_ballast(kb, "constant"), measures[measures["kb_MN"] == kb], kb_MN=kb)
-            for kb in r.ballast_stiffness_MN]
-    return {"measures": measures, "damping": damping, "resonance": pd.DataFrame(rows)}
+    damping = run_cases(cases, jobs=jobs, description="damping-benchmark c_b", show_progress=show_progress,
+                        max_harmonics=r.max_harmonics)
+    rows = []
+    for kb in r.ballast_stiffness_MN:
+        curves = measures[measures["kb_MN"] == kb].drop(columns="uniform_energy_J").merge(
+            uniform.loc[uniform["kb_MN"] == kb, ["speed_kmh", "uniform_energy_J"]], on="speed_kmh")
+        rows.append(resonance_row(support_with_ballast(kb, "constant"), curves, kb_MN=kb))
+    return {"measures": measures, "damping": damping, "uniform": uniform, "resonance": pd.DataFrame(rows)}
 
 
 def key_damping(t: Tables) -> dict[str, Any]:
-    """The key numbers of :func:`damping_benchmark`: the MDD peak per damping factor (speed
-    [km/h], MDD [J], relative prominence [-], mean MDD [J]), the resonances, the share of rows
-    with MDD next to the degraded support [-] and the largest end deviation [-]."""
+    """The key numbers of :func:`damping_benchmark`: the MDD peak per damping factor (the first
+    and the highest local maximum: speed [km/h], MDD [J]; relative prominence [-], mean MDD [J]),
+    the resonances, the share of rows
+    with MDD next to the degraded support [-], the uniform-track E of Fig. 4(a) at the stiffest
+    k_b around its resonance [J] and the largest end deviation [-]."""
     d = t["damping"]
     peaks = {}
     for f in DAMPING_FACTORS:
         s = d[d["factor"] == f]
         v, val, prom = first_peak(s["speed_kmh"], s["mdd_J"], min_prominence=0.0)
+        main_v, main_val = highest_peak(s["speed_kmh"], s["mdd_J"])
         peaks[f"x{f:g}"] = {"peak_kmh": v, "peak_mdd_J": val, "relative_prominence": prom,
-                            "mean_mdd_J": float(s["mdd_J"].mean())}
+                            "highest_peak_kmh": main_v, "highest_peak_mdd_J": main_val,
+                            "mean_mdd_J": float(s["mdd_J"].mean()),
+                            "not_converged_rows": int((~s["converged"].astype(bool)).sum())}
     m = t["measures"]
+    u = t["uniform"]
+    kb_top = float(u["kb_MN"].max())
+    top = u[u["kb_MN"] == kb_top]
+    speeds = sorted(top["speed_kmh"].unique())
+    fig4a = {f"{v:g}": {"uniform_energy_J": value_at(top, v, "uniform_energy_J"),
+                        "converged": bool(top.loc[np.isclose(top["speed_kmh"], v), "converged"].iloc[0]),
+                        "sleeper_harmonics": int(value_at(top, v, "sleeper_harmonics"))}
+             for v in sorted({nearest(speeds, x) for x in (120.0, 135.0, 160.0)})}
     return {
         "damping_kb_MN": DAMPING_FACTOR_KB_MN,
+        f"fig4a_uniform_at_kb={kb_top:g}": fig4a,
+        "uniform_all_converged": bool(u["converged"].all()),
         "mdd_peak_by_damping": peaks,
         "resonance": t["resonance"].round(1).to_dict(orient="records"),
         "share_of_rows_mdd_at_degraded": float((m["mdd_offset"] == 0).mean()),
         "max_end_deviation": float(max(m["end_deviation"].max(), d["end_deviation"].max())),
     }
+
+
+def highest_peak(speeds: Any, values: Any) -> tuple[float | None, float | None]:
+    """The highest interior local maximum of ``values`` over ``speeds`` (speed [km/h], value);
+    (None, None) where there is none. With converged harmonics a resonance also shows at
+    v = l_s f1 / n (the n-th sleeper-passing harmonic meets it), so the first peak need not be
+    the main one."""
+    order = np.argsort(np.asarray(speeds, dtype=float))
+    v, y = np.asarray(speeds, dtype=float)[order], np.asarray(values, dtype=float)[order]
+    interior = [i for i in range(1, len(y) - 1) if y[i] > y[i - 1] and y[i] >= y[i + 1]]
+    if not interior:
+        return None, None
+    i = max(interior, key=lambda j: y[j])
+    return float(v[i]), float(y[i])
 
 
 # --------------------------------------------------------------------------------------
@@ -230,7 +296,8 @@ def stiffness_ratio(res: str | Resolution = "full", *, jobs: int = 1, show_progr
     r = resolution(res)
     cases = [c for ratio in FIG5_RATIOS
              for c in speed_cases(r.speeds_kmh, ratios=(ratio,), labels=(("r", ratio),))]
-    measures = run_cases(cases, jobs=jobs, description="stiffness-ratio", show_progress=show_progress)
+    measures = run_cases(cases, jobs=jobs, description="stiffness-ratio", show_progress=show_progress,
+                         max_harmonics=r.max_harmonics)
     row = resonance_row(NOMINAL_SUPPORT, measures[measures["r"] == 0.25])
     return {"measures": measures, "resonance": pd.DataFrame([row])}
 

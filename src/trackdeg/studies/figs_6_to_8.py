@@ -60,7 +60,8 @@ def degraded_count(res: str | Resolution = "full", *, jobs: int = 1, show_progre
     cases = [c for n in r.degraded_counts
              for c in speed_cases(r.few_speeds_kmh, ratios=(0.25,) * n, n3=N3 + 1 - n,
                                   labels=(("n_degraded", n),))]
-    measures = run_cases(cases, jobs=jobs, description="degraded-count", show_progress=show_progress)
+    measures = run_cases(cases, jobs=jobs, description="degraded-count", show_progress=show_progress,
+                         max_harmonics=r.max_harmonics)
     rows = []
     counts = sorted(r.degraded_counts)
     for v in sorted(measures["speed_kmh"].unique()):
@@ -143,13 +144,15 @@ def subgrade(res: str | Resolution = "full", *, jobs: int = 1, show_progress: bo
     cases = [c for kb in r.ballast_stiffness_MN for ratio in r.ratios
              for c in speed_cases(r.few_speeds_kmh, ratios=(ratio,), nominal=support_with_ballast(kb, "constant_ratio"),
                                   labels=(("kb_MN", kb), ("r", ratio)))]
-    measures = run_cases(cases, jobs=jobs, description="subgrade", show_progress=show_progress)
+    measures = run_cases(cases, jobs=jobs, description="subgrade", show_progress=show_progress,
+                         max_harmonics=r.max_harmonics)
     cases = [c for f in DAMPING_RATIO_FACTORS
              for c in speed_cases(r.peak_speeds_kmh, ratios=(0.25,),
                                   nominal=support_with_ballast(NOMINAL_BALLAST_MN, "constant_ratio",
                                                                ballast_damping=NOMINAL_SUPPORT.ballast_damping * f),
                                   labels=(("factor", f),))]
-    damping = run_cases(cases, jobs=jobs, description="subgrade damping ratio", show_progress=show_progress)
+    damping = run_cases(cases, jobs=jobs, description="subgrade damping ratio", show_progress=show_progress,
+                         max_harmonics=r.max_harmonics)
     rows = [resonance_row(support_with_ballast(kb, "constant_ratio"),
                           measures[(measures["kb_MN"] == kb) & (measures["r"] == min(r.ratios))], kb_MN=kb)
             for kb in r.ballast_stiffness_MN]
@@ -253,7 +256,8 @@ def parameters(res: str | Resolution = "full", *, jobs: int = 1, show_progress: 
     r = resolution(res)
     cases = [c for name in PARAMETERS for level, value in _levels(name)
              for c in _parameter_cases(name, level, value, r.few_speeds_kmh)]
-    return {"measures": run_cases(cases, jobs=jobs, description="parameters", show_progress=show_progress)}
+    return {"measures": run_cases(cases, jobs=jobs, description="parameters", show_progress=show_progress,
+                         max_harmonics=r.max_harmonics)}
 
 
 def key_parameters(t: Tables) -> dict[str, Any]:

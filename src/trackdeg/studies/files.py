@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from trackdeg.studies.cases import HARMONICS, N1, N3, Resolution, Tables, resolution
+from trackdeg.studies.cases import N1, N3, Resolution, Tables, not_converged, resolution
 from trackdeg.studies.registry import study
 
 
@@ -34,11 +34,46 @@ def jsonable(x: Any) -> Any:
     return x
 
 
+def convergence_summary(tables: Tables) -> dict[str, Any]:
+    """How many solves of a study are converged: per table with a ``converged`` column the
+    rows and the rows flagged not converged [-], the largest ``error_estimate`` [-] and the
+    range of ``sleeper_harmonics`` [-] (what the summary's note and the key numbers report)."""
+    out: dict[str, Any] = {}
+    for tname, df in tables.items():
+        if "converged" not in df.columns or tname == "energy":
+            continue
+        entry: dict[str, Any] = {"rows": len(df), "not_converged": int((~df["converged"].astype(bool)).sum())}
+        if "error_estimate" in df.columns:
+            entry["max_error_estimate"] = float(df["error_estimate"].max())
+        if "sleeper_harmonics" in df.columns:
+            entry["sleeper_harmonics_range"] = [int(df["sleeper_harmonics"].min()), int(df["sleeper_harmonics"].max())]
+        out[tname] = entry
+    return out
+
+
 def key_numbers(name: str, tables: Tables) -> dict[str, Any]:
     """The key numbers of study ``name`` from its tables (JSON-serialisable; the numbers quoted
-    in docs/REPRODUCTION.md)."""
+    in docs/REPRODUCTION.md), with ``solves``: :func:`convergence_summary`."""
     out: dict[str, Any] = jsonable(study(name).key_numbers(tables))
+    out["solves"] = jsonable(convergence_summary(tables))
     return out
+
+
+def _convergence_note(name: str, tables: Tables) -> list[str]:
+    """The summary's paragraph on non-converged rows (empty list when every row converged)."""
+    bad = not_converged(tables)
+    if not bad:
+        return ["Every solve converged (error estimate within the 0.5 % tolerance).", ""]
+    total = sum(bad.values())
+    where = ", ".join(f"`{t}.csv`: {n}" for t, n in bad.items())
+    text = (f"**Not converged: {total} row(s)** ({where}) have an error estimate above the 0.5 % tolerance "
+            "(column `converged` = False; `error_estimate`, `sleeper_harmonics` say how far off and at which nh). ")
+    if name == "convergence":
+        text += "This study pins nh = 1, 2, 4, 8 on purpose: the flagged rows are pinned variants. "
+    else:
+        text += ("They needed more sleeper harmonics than the studies' cap (`--max-harmonics`); rerun with a higher "
+                 "cap to converge them. ")
+    return [text, ""]
 
 
 def plot(name: str, tables: Tables, folder: Path) -> list[Path]:
@@ -77,10 +112,13 @@ def _fmt(v: Any) -> str:
 
 
 def write_study(
-    name: str, tables: Tables, out: Path, *, resolution_name: str, elapsed_s: float, jobs: int
+    name: str, tables: Tables, out: Path, *, resolution_name: str, elapsed_s: float, jobs: int,
+    max_harmonics: int | None = None,
 ) -> Path:
     """Write ``out/name/``: one CSV per table, the PNG figures, ``key_numbers.json`` and
-    ``summary.md`` (which quotes ``resolution_name``, ``elapsed_s`` [s] and ``jobs``).
+    ``summary.md`` (which quotes ``resolution_name``, ``elapsed_s`` [s], ``jobs``, the cap
+    ``max_harmonics`` of the automatic harmonics [-] (default the resolution's) and says how
+    many rows are not converged).
 
     Returns
     -------
@@ -88,6 +126,8 @@ def write_study(
         The folder written.
     """
     s = study(name)
+    if max_harmonics is None:
+        max_harmonics = resolution(resolution_name).max_harmonics
     folder = Path(out) / name
     folder.mkdir(parents=True, exist_ok=True)
     csvs = []
@@ -103,9 +143,13 @@ def write_study(
         f"# {name}: {s.title}",
         "",
         f"Resolution `{resolution_name}`, {n_solves} solves in {elapsed_s:.0f} s with {jobs} job(s). "
-        f"Settings: nh = {HARMONICS}, N1 = {N1}, N3 = {N3} (N_e = {N1 + 1 + N3} supports; N3 lengthened where "
+        f"Settings: harmonics automatic and checked (the solver's choice with max_harmonics = {max_harmonics}: nh <= "
+        f"{max(max_harmonics - 1, 1)}, each result checked against a pass at nh + 1; "
+        f"`sleeper_harmonics`, `error_estimate`, `converged` per row), N1 = {N1}, N3 = {N3} "
+        f"(N_e = {N1 + 1 + N3} supports; N3 lengthened where "
         f"the §3.2 end criterion fails: `end_deviation`, `n3_period`), constant damping ratio unless stated.",
         "",
+        *_convergence_note(name, tables),
         "## Key numbers",
         "",
         *_md_lines(keys),
@@ -141,5 +185,7 @@ def run_study(
     t0 = time.perf_counter()
     tables = s.compute(res, jobs=jobs, show_progress=show_progress)
     elapsed = time.perf_counter() - t0
-    folder = write_study(name, tables, Path(out), resolution_name=resolution(res).name, elapsed_s=elapsed, jobs=jobs)
+    r = resolution(res)
+    folder = write_study(name, tables, Path(out), resolution_name=r.name, elapsed_s=elapsed, jobs=jobs,
+                         max_harmonics=r.max_harmonics)
     return folder, tables

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from trackdeg.studies.analysis import nearest
-from trackdeg.studies.cases import HARMONICS, N1, N3, Tables
+from trackdeg.studies.cases import Tables
 from trackdeg.studies.figs_3_to_5 import DAMPING_FACTOR_KB_MN
 from trackdeg.studies.figs_6_to_8 import CLAIM_TOLERANCE, PARAMETERS
 from trackdeg.units import N_PER_M_PER_MN_PER_M, NS_PER_M_PER_KNS_PER_M
@@ -51,12 +51,14 @@ def plot_convergence(t: Tables, folder: Path) -> list[Path]:
     ch = t["chosen"].set_index("setting")["value"]
     fig, ax = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True, sharey=True)
     for a, fam in zip(ax, ("lengths", "harmonics"), strict=True):
-        for var, g in e[e["family"] == fam].groupby("variant", sort=False):
-            study = g["n1"].iloc[0] == N1 and g["n3"].iloc[0] == N3 and g["nh"].iloc[0] == HARMONICS
+        # the harmonics panel also shows the studies' setting: the automatic, checked nh
+        shown = e[e["family"].isin((fam, "automatic") if fam == "harmonics" else (fam,))]
+        for var, g in shown.groupby("variant", sort=False):
+            study = g["family"].iloc[0] == "automatic"
             chosen = "(calibrated)" in var or "(automatic)" in var
             style = "o-" if study else ("s--" if chosen else ".-")
             a.plot(g["offset"], g["energy_J"], style, ms=4 if study or chosen else 3, lw=2 if study else 1,
-                   label=f"{var}{'  (studies)' if study else ''}")
+                   label=var)
         a.axhline(e["uniform_energy_J"].iloc[0], color="k", ls="--", lw=1, label="uniform track")
         a.axvline(0, color="grey", lw=0.5)
         a.set(xlabel="support index - N1 (0 = degraded support)", title=f"increasing {fam}")
@@ -78,6 +80,8 @@ def plot_damping(t: Tables, folder: Path) -> list[Path]:
               ("mdd_J", "(d) MDD"), ("dd_degraded_J", "(e) |DD| after degraded support"))
     for a, (col, title) in zip(ax.flat, panels, strict=False):
         for kb, g in m.groupby("kb_MN"):
+            if col == "uniform_energy_J" and "uniform" in t:  # Fig. 4(a): the uniform track's own solves
+                g = t["uniform"][t["uniform"]["kb_MN"] == kb]
             line, = a.plot(g["speed_kmh"], g[col], label=f"k_b = {kb:g} MN/m")
             if col == "uniform_energy_J":
                 a.axvline(rs.loc[kb, "system_v1_kmh"], color=line.get_color(), ls=":", lw=1)
