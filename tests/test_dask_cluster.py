@@ -41,8 +41,9 @@ from trackdeg.testing.synthetic import write_network
 dask_cluster = pytest.mark.dask_cluster
 
 BIN = Path(sys.executable).parent
-#: The network: 2 km synthetic, 3 tracks, 6 sections, 16 evaluations.
-KM, SEED = 2.0, 5
+#: The network: 1 km synthetic, 4 tracks, 4 ranked hotspots, 10 evaluations (seed 5 of 2 km: ~40 s more
+#: of harmonic calibration per run).
+KM, SEED = 1.0, 1
 START_TIMEOUT_S = 90
 RUN_TIMEOUT_S = 600
 

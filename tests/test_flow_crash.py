@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from trackdeg.pipeline import jobs as run_jobs
 from trackdeg.pipeline import orchestrator
 from trackdeg.pipeline import steps as pipeline
 from trackdeg.store import hotspots, runs
@@ -82,7 +83,7 @@ def test_killed_run_reruns_to_the_same_result_reusing_finished_solves(tmp_path: 
     files = write_network(tmp_path / "net", CRASH_KM, CRASH_SEED)
     url = f"sqlite:///{tmp_path / 'store.db'}"
     mapped = pipeline.load_and_map(files["profile"], files["operations"])
-    n_jobs = len(pipeline.evaluation_jobs(mapped))
+    n_jobs = len(run_jobs.evaluation_jobs(mapped))
     assert n_jobs == 10
     n_batches = -(-n_jobs // BATCH)
 

@@ -26,7 +26,7 @@ _EXPORTS = {
     "Runner": "trackdeg.pipeline.orchestrator",
     "load_and_map": "trackdeg.pipeline.steps",
     "evaluate_section": "trackdeg.pipeline.steps",
-    "evaluation_jobs": "trackdeg.pipeline.steps",
+    "evaluation_jobs": "trackdeg.pipeline.jobs",
     "NetworkResult": "trackdeg.pipeline.results",
     "MappedNetwork": "trackdeg.pipeline.results",
     "StoreInputs": "trackdeg.pipeline.results",
