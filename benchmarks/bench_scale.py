@@ -9,9 +9,11 @@ Each case: ``trackdeg synth --km K --seed 2026 --format parquet`` (not timed), t
 user types, ``trackdeg run PROFILE OPERATIONS --db sqlite:///... --out ... --json`` (default:
 the Prefect flow with its temporary server and ``--jobs 2``; ``--no-prefect`` for the plain
 pipeline), in a fresh process with a fresh store, output folder and ``PREFECT_HOME``. Every
-0.25 s the summed RSS and PSS of that process and all its descendants (the solver processes, the
+0.5 s the summed RSS and PSS of that process and all its descendants (the solver processes, the
 temporary Prefect server) are sampled with psutil; the peaks are printed with the largest single
-process. The step times are the run's own (its ``--json`` timings); ``wall_s`` is the command's.
+process and the peak RSS of the ``trackdeg run`` process itself (the flow: what streaming keeps
+flat; the solver processes' peak is the costliest single solve's). The step times are the run's
+own (its ``--json`` timings); ``wall_s`` is the command's.
 
 Targets (docs/PERFORMANCE.md, "National scale"): peak memory of the tree at 10,000 km <= 1.5x
 the peak at 100 km and <= 2 GB; 10,000 km <= 30 min; time ratio 1,000 -> 10,000 km <= 11.
@@ -39,6 +41,8 @@ REPO = Path(__file__).resolve().parents[1]
 TRACKDEG = str(Path(sys.executable).with_name("trackdeg"))
 SEED = 2026
 MIB = 2**20
+#: Seconds between two samples of the tree (reading every process's smaps for PSS costs ~5 % of a core).
+SAMPLE_S = 0.5
 
 
 def run_sampled(cmd: list[str], env: dict[str, str], cwd: Path) -> dict[str, Any]:
@@ -46,7 +50,7 @@ def run_sampled(cmd: list[str], env: dict[str, str], cwd: Path) -> dict[str, Any
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, env=env, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     root = psutil.Process(proc.pid)
-    peak = {"rss": 0, "pss": 0, "one": 0, "one_cmd": ""}
+    peak = {"rss": 0, "pss": 0, "one": 0, "one_cmd": "", "root": 0}
     out_chunks: list[str] = []
 
     def drain() -> None:
@@ -59,9 +63,10 @@ def run_sampled(cmd: list[str], env: dict[str, str], cwd: Path) -> dict[str, Any
         with contextlib.suppress(psutil.Error):
             rss, pss, one, one_cmd = sample([root, *root.children(recursive=True)])
             peak["rss"], peak["pss"] = max(peak["rss"], rss), max(peak["pss"], pss)
+            peak["root"] = max(peak["root"], root.memory_info().rss)
             if one > peak["one"]:
                 peak["one"], peak["one_cmd"] = one, one_cmd
-        time.sleep(0.25)
+        time.sleep(SAMPLE_S)
     reader.join()
     wall = time.perf_counter() - t0
     err = proc.stderr.read() if proc.stderr else ""
@@ -93,12 +98,12 @@ def case(km: float, workdir: Path, *, prefect: bool, jobs: int) -> dict[str, Any
             **{k: timings.get(k) for k in ("map_s", "harmonics_s", "solve_s", "store_s", "recordings_s", "total_s")},
             "wall_s": got["wall_s"], "evaluations_per_s": n / timings["solve_s"] if timings.get("solve_s") else None,
             "peak_rss_MiB": got["rss"] / MIB, "peak_pss_MiB": got["pss"] / MIB,
-            "largest_MiB": got["one"] / MIB, "largest_cmd": got["one_cmd"]}
+            "largest_MiB": got["one"] / MIB, "largest_cmd": got["one_cmd"], "run_process_MiB": got["root"] / MIB}
 
 
 def show(rows: list[dict[str, Any]]) -> None:
     cols = ["km", "evaluations", "map_s", "harmonics_s", "solve_s", "store_s", "recordings_s", "total_s", "wall_s",
-            "evaluations_per_s", "peak_rss_MiB", "peak_pss_MiB", "largest_MiB"]
+            "evaluations_per_s", "peak_rss_MiB", "peak_pss_MiB", "largest_MiB", "run_process_MiB"]
     print(" | ".join(cols))
     for r in rows:
         print(" | ".join("" if r.get(c) is None else (f"{r[c]:.1f}" if isinstance(r[c], float) else str(r[c]))
