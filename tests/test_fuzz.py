@@ -46,7 +46,15 @@ from typer.testing import CliRunner, Result
 
 from trackdeg.cli.app import app
 
-pytestmark = pytest.mark.filterwarnings("error::RuntimeWarning")
+pytestmark = [
+    pytest.mark.filterwarnings("error::RuntimeWarning"),
+    # Hypothesis warns when the global `random` state changes while it draws an example; the
+    # strategies here use Hypothesis primitives only, but background threads left by earlier
+    # tests of the session (Prefect's and distributed's clients) may draw from `random` meanwhile
+    # (seen once in CI, 2026-12-22, test_sections_never_crash)
+    pytest.mark.filterwarnings("ignore:Do not use the `random` module inside strategies"
+                               ":hypothesis.errors.HypothesisDeprecationWarning"),
+]
 
 runner = CliRunner()
 

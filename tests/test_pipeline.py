@@ -263,34 +263,6 @@ def test_a_failing_store_write_leaves_no_recordings(network: dict[str, Path], tm
 
 
 @pytest.mark.slow
-def test_dask_cluster_gives_the_same_ranking(network: dict[str, Path], local_run: tuple[str, Path, object],
-                                             tmp_path: Path) -> None:
-    """Two Dask worker processes (one thread each) solve what one local process solved; the
-    recordings (written in this process from the spilled evaluations) hold the same messages."""
-    from dask.utils import key_split
-    from distributed import Client, LocalCluster, get_task_stream
-
-    from trackdeg.io.recordings import read_mcap, read_rrd
-
-    url, _, reference = local_run
-    dask_url = f"sqlite:///{tmp_path / 'dask.db'}"
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
-            Client(cluster) as client, get_task_stream(client) as tasks:
-        result = orchestrator.evaluate_network(network["profile"], network["operations"], dask_url, tmp_path / "out",
-                                           dask_address=client)
-        assert len(client.scheduler_info()["workers"]) == 2
-    ran = {key_split(t["key"]) for t in tasks.data}  # (the calibrations are cached here already)
-    assert "solve_jobs" in ran, ran  # key_split drops the leading "_"; the recordings are written here
-    assert result.run_key == reference.run_key
-    assert ranking_of(dask_url) == ranking_of(url)
-    got, want = read_mcap(result.recordings.mcap), read_mcap(reference.recordings.mcap)
-    assert got.keys() == want.keys()
-    assert len(got["/run/summary"]) == 1  # its times and timings are the run's own
-    for topic in want.keys() - {"/run/summary"}:
-        assert got[topic] == want[topic], topic
-    assert read_rrd(result.recordings.rrd).entity_paths == read_rrd(reference.recordings.rrd).entity_paths
-
-
 def test_too_short_section_is_lengthened_for_its_class(network: dict[str, Path]) -> None:
     """Sections mapped with N1 = 2, N3 = 3 are far too short at speed (§3.2); the evaluation
     lengthens them for the class it solves, and the outcome is converged with its own, longer

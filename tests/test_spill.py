@@ -3,6 +3,7 @@ that stream them (store writer, recording writers, the orchestrator's pieces).""
 
 from __future__ import annotations
 
+import os
 import pickle
 from pathlib import Path
 
@@ -100,7 +101,7 @@ def runs(network: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> 
                     evaluation_list=list(evaluations), ids=ids)
         return real_record(mapped, evaluations, inputs, ranking, outcome, out_dir, db_url)
 
-    def small_pieces(jobs, size=run_jobs.PIECE_JOBS):  # type: ignore[no-untyped-def]
+    def small_pieces(jobs, size=None):  # type: ignore[no-untyped-def]
         for piece in real_pieces(jobs, 3):
             seen["pieces"].append(len(piece))  # type: ignore[attr-defined]
             yield piece
@@ -183,3 +184,47 @@ def test_writers_stream_a_spill_as_they_write_a_list(runs: dict, tmp_path: Path)
     ra, rb = rec.read_rrd(tmp_path / "list" / "run-1.rrd"), rec.read_rrd(tmp_path / "spill" / "run-1.rrd")
     assert ra.entity_paths == rb.entity_paths
     assert ra.entity_paths == rec.read_rrd(runs["cut"].recordings.rrd).entity_paths
+
+
+def test_a_killed_runs_folder_is_removed_by_the_next_run_and_a_live_one_is_not(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    from trackdeg.pipeline.outdir import origin
+    from trackdeg.pipeline.spill import FOLDER_PREFIX, remove_stale_folders
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True, check=True).stdout.strip()
+    killed = tmp_path / f"{FOLDER_PREFIX}{origin()}-{dead}-abc123"
+    elsewhere = tmp_path / f"{FOLDER_PREFIX}otherhost.1-{dead}-abc123"
+    mine = tmp_path / f"{FOLDER_PREFIX}{origin()}-{os.getpid()}-abc123"
+    for folder in (killed, elsewhere, mine):
+        (folder / "x").mkdir(parents=True)
+    assert remove_stale_folders(tmp_path) == [killed]
+    assert not killed.exists()
+    assert elsewhere.exists()
+    assert mine.exists()
+    with SpillFolder(tmp_path) as folder:  # a new folder cleans up first, and names itself
+        assert folder.path.name.startswith(f"{FOLDER_PREFIX}{origin()}-{os.getpid()}-")
+
+
+def test_an_unpickled_spill_is_a_read_only_copy(tmp_path: Path) -> None:
+    s: Spill[int] = Spill(tmp_path, "t")
+    s.extend(range(3))
+    copy = pickle.loads(pickle.dumps(s))
+    s.append(3)
+    assert list(copy) == [0, 1, 2]  # its own offsets, not the original's list
+    with pytest.raises(TypeError, match="read-only"):
+        copy.append(9)
+
+
+def test_the_folder_goes_even_where_a_spill_cannot_be_closed(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    folder = SpillFolder(tmp_path)
+    s = folder.spill("x", range(3))
+
+    def full_disk() -> None:
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(s, "close", full_disk)
+    folder.remove()
+    assert not folder.path.exists()

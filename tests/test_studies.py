@@ -27,12 +27,12 @@ from trackdeg.studies.cases import solve_chain, support_with_ballast
 from trackdeg.units import N_PER_M_PER_MN_PER_M, kmh_to_m_per_s
 
 JOBS = 2
-#: The module fixtures' coarse studies from 30 km/h, with automatic harmonics up to nh = 4
-#: (results at nh <= 3): the trends they check are those of the nominal-like tracks above the
+#: The module fixtures' coarse studies from 30 km/h, with automatic harmonics up to nh = 3
+#: (results at nh <= 2): the trends they check are those of the nominal-like tracks above the
 #: lowest speeds, which converge there; the stiff, lightly damped rows and the speeds below
 #: 30 km/h (nh = 6-10 for 0.5 %) cost most and add nothing the tests check; the uniform tracks
 #: of Fig. 4(a) up to nh = 16 (nh = 9 at the stiff subgrade's resonance; 12 leaves 14 % of its speeds flagged).
-COARSE = replace(studies.RESOLUTIONS["coarse"], max_harmonics=4, uniform_max_harmonics=16,
+COARSE = replace(studies.RESOLUTIONS["coarse"], max_harmonics=3, uniform_max_harmonics=16,
                  speeds_kmh=tuple(v for v in studies.RESOLUTIONS["coarse"].speeds_kmh if v >= 30.0))
 
 

@@ -19,8 +19,8 @@ re-sequenced here. Tasks, in the order it calls them:
 3. ``store`` — :func:`trackdeg.pipeline.steps.write_store` (one transaction, idempotent by run
    key), retried 3 times after 1, 2 and 4 s;
 4. ``recordings`` — :func:`trackdeg.pipeline.steps.record_run`: MCAP and Rerun files, staged in a
-   hidden folder inside ``out_dir`` and renamed into it at the end (on Dask, the MCAP file is
-   written on a worker meanwhile);
+   hidden folder inside ``out_dir`` and renamed into it at the end (written by the flow's
+   process, streaming from the run's spill, :mod:`trackdeg.pipeline.spill`);
 5. ``artifact`` — a markdown artifact ``hotspot-ranking`` with the top hotspots and the
    per-line summary.
 

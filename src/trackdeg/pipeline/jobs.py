@@ -49,6 +49,7 @@ def count_jobs(mapped: MappedNetwork) -> int:
 PIECE_JOBS = 2000
 
 
-def job_pieces(jobs: Iterable[Job], size: int = PIECE_JOBS) -> Iterator[list[Job]]:
-    """``jobs`` in consecutive lists of at most ``size``, in order."""
-    return batched(jobs, size)
+def job_pieces(jobs: Iterable[Job], size: int | None = None) -> Iterator[list[Job]]:
+    """``jobs`` in consecutive lists of at most ``size`` (default :data:`PIECE_JOBS`, read at
+    the call), in order."""
+    return batched(jobs, PIECE_JOBS if size is None else size)

@@ -10,29 +10,51 @@ needs (the store writer, each recording writer). Only the records' byte offsets 
 functions work on lists (tests, small runs) and on spilled runs.
 
 A spill lives in a :class:`SpillFolder` (a private temporary folder, removed with everything
-in it when the run ends, whatever happens); a :class:`Spill` pickles as its file's path and
-offsets, so it may be passed to a task in the same process (Prefect's thread runner). It is
-local to the machine that wrote it: the Dask workers get their jobs as data, never a spill.
+in it when the run ends, whatever happens; a folder left by a run that was killed, whose
+process is gone, is removed by the next run's); a :class:`Spill` pickles as its file's path and
+offsets, so it may be passed to a task in the same process (Prefect's thread runner); an
+unpickled copy is read-only. It is local to the machine that wrote it: the Dask workers get
+their jobs as data, never a spill. Every open spill is flushed before this process forks (the
+local solver pool), so a child never holds bytes of the parent's files.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import pickle
+import re
 import shutil
 import tempfile
+import weakref
 from collections.abc import Hashable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Generic, TypeVar, overload
 
-__all__ = ["Spill", "SpillFolder", "SpilledMapping", "new_sequence"]
+__all__ = ["FOLDER_PREFIX", "Spill", "SpillFolder", "SpilledMapping", "new_sequence", "remove_stale_folders"]
 
 T = TypeVar("T")
 K = TypeVar("K", bound=Hashable)
 
 #: Bytes read at once while iterating a spill [B].
 READ_BUFFER = 1 << 20
+#: Prefix of a run's spill folder: ``trackdeg-spill-<origin>-<pid>-<random>``.
+FOLDER_PREFIX = "trackdeg-spill-"
+_FOLDER_NAME = re.compile(rf"^{re.escape(FOLDER_PREFIX)}(?P<origin>.+)-(?P<pid>\d+)-(?P<token>[^-]+)$")
+
+#: The spills of this process with a writer (flushed before a fork, closed by their folder).
+_OPEN: weakref.WeakSet[Spill[Any]] = weakref.WeakSet()
+
+
+def _flush_open_spills() -> None:
+    for spill in list(_OPEN):
+        with contextlib.suppress(OSError, ValueError):
+            spill._flush()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(before=_flush_open_spills)
 
 
 class Spill(Sequence[T], Generic[T]):
@@ -53,9 +75,13 @@ class Spill(Sequence[T], Generic[T]):
         self._offsets: list[int] = []
         self._end = 0
         self._writer: Any = None
+        self._read_only = False
+        _OPEN.add(self)
 
     def append(self, item: T) -> None:
-        """Pickle ``item`` at the end."""
+        """Pickle ``item`` at the end (not on an unpickled copy: it is read-only)."""
+        if self._read_only:
+            raise TypeError(f"{self!r} is an unpickled copy: read-only")
         if self._writer is None:
             self._writer = self.path.open("ab")
         data = pickle.dumps(item, protocol=pickle.HIGHEST_PROTOCOL)
@@ -115,11 +141,12 @@ class Spill(Sequence[T], Generic[T]):
 
     def __getstate__(self) -> dict[str, Any]:
         self._flush()
-        return {"path": self.path, "offsets": self._offsets, "end": self._end}
+        return {"path": self.path, "offsets": list(self._offsets), "end": self._end}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.path, self._offsets, self._end = state["path"], state["offsets"], state["end"]
         self._writer = None
+        self._read_only = True
 
     def __repr__(self) -> str:
         return f"Spill({self.path.name!r}, {len(self)} records, {self._end} bytes)"
@@ -179,8 +206,40 @@ def new_sequence(folder: str | os.PathLike[str] | None, name: str) -> list[Any] 
     return [] if folder is None else Spill(folder, name)
 
 
+def _stale(folder: Path, here: str) -> bool:
+    """True for a spill folder of this origin whose process is gone (a killed run's)."""
+    from trackdeg.pipeline.outdir import pid_alive
+
+    match = _FOLDER_NAME.match(folder.name)
+    if match is None or match["origin"] != here:
+        return False
+    pid = int(match["pid"])
+    return pid != os.getpid() and not pid_alive(pid)
+
+
+def remove_stale_folders(parent: str | os.PathLike[str] | None = None) -> list[Path]:
+    """Remove the spill folders in ``parent`` (default the system's temporary folder) left by
+    runs of this host whose process is gone (SIGKILL, OOM, a power cut); returns them. Folders
+    of live runs and of other hosts or PID namespaces are left alone."""
+    from trackdeg.pipeline.outdir import origin
+
+    root = Path(parent if parent is not None else tempfile.gettempdir())
+    here = origin()
+    removed = []
+    with contextlib.suppress(OSError):
+        for folder in root.glob(f"{FOLDER_PREFIX}*"):
+            if folder.is_dir() and _stale(folder, here):
+                shutil.rmtree(folder, ignore_errors=True)
+                removed.append(folder)
+    return removed
+
+
 class SpillFolder:
     """A private temporary folder for a run's spills, removed on exit (a context manager).
+
+    Its name carries this process's origin (host, PID namespace) and PID, so that the next run
+    removes it if this one is killed before it could (:func:`remove_stale_folders`, called
+    here first).
 
     Parameters
     ----------
@@ -189,21 +248,26 @@ class SpillFolder:
     """
 
     def __init__(self, parent: str | os.PathLike[str] | None = None) -> None:
-        self.path = Path(tempfile.mkdtemp(prefix="trackdeg-spill-", dir=parent))
-        self._spills: list[Spill[Any]] = []
+        from trackdeg.pipeline.outdir import origin
+
+        remove_stale_folders(parent)
+        self.path = Path(tempfile.mkdtemp(prefix=f"{FOLDER_PREFIX}{origin()}-{os.getpid()}-", dir=parent))
 
     def spill(self, name: str = "spill", items: Iterable[T] = ()) -> Spill[T]:
         """A new :class:`Spill` in this folder, holding ``items``."""
         s: Spill[T] = Spill(self.path, name)
         s.extend(items)
-        self._spills.append(s)
         return s
 
     def remove(self) -> None:
-        """Close every spill and remove the folder."""
-        for s in self._spills:
-            s.close()
-        shutil.rmtree(self.path, ignore_errors=True)
+        """Close every spill in this folder (errors ignored: a full disk) and remove it."""
+        try:
+            for spill in list(_OPEN):
+                if spill.path.parent == self.path:
+                    with contextlib.suppress(OSError, ValueError):
+                        spill.close()
+        finally:
+            shutil.rmtree(self.path, ignore_errors=True)
 
     def __enter__(self) -> SpillFolder:
         return self

@@ -8,7 +8,7 @@ hands it task-wrapped versions of the same functions:
 1. :func:`load_and_map` — validate and ingest both files and map every track's hotspots to
    model sections (:func:`trackdeg.pipeline.mapping.map_network`), plus a decimated stiffness
    profile per track for the store and the recordings;
-2. :func:`evaluation_jobs` + :func:`evaluate_section` — one solve per section x traffic class
+2. :func:`trackdeg.pipeline.jobs.job_pieces` + :func:`evaluate_section` — one solve per section x traffic class
    of the section's track. :func:`evaluate_section` is pure, with picklable inputs and
    output (:class:`~trackdeg.network.evaluation.Evaluation`): it is the unit a Prefect task
    maps over, a Dask worker runs, or a process pool calls (:func:`solve_all`,

@@ -209,9 +209,9 @@ def _names(tracks: Sequence[TrackRecord], evaluations: Sequence[Evaluation],
 
 def mcap_bytes(summary: RunSummary, tracks: Sequence[TrackRecord], evaluations: Sequence[Evaluation],
                hotspot_ids: Mapping[str, int]) -> bytes:
-    """The bytes :func:`write_mcap` writes, in memory (for writing the file in another process,
-    e.g. on a Dask worker: :func:`~trackdeg.io.recordings.files.write_file_atomically` then
-    stores them)."""
+    """The bytes :func:`write_mcap` writes, in memory (for a file written in another process:
+    :func:`~trackdeg.io.recordings.files.write_file_atomically` then stores them; the pipeline
+    writes its files itself, streaming)."""
     names = _names(tracks, evaluations, hotspot_ids)
     stream = io.BytesIO()
     _write_mcap_stream(stream, summary, tracks, evaluations, hotspot_ids, names)
