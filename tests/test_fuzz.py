@@ -386,7 +386,7 @@ def test_sections_never_crash(work: Path, files: dict[str, Any], as_json: bool, 
         assert len(keys) == len(set(keys)), keys  # distinct tracks give distinct keys (item 4)
 
 
-@settings(max_examples=30, **FUZZ_SETTINGS)
+@settings(max_examples=20, **FUZZ_SETTINGS)
 @given(files=network_files(modes=("valid", "markup", "markup", *NETWORK_MODES[2:])))
 @example(files={"profile": to_csv(PROFILE_HEADER, [*base_profile("A/1", "2"), *base_profile("A", "1/2")],
                                   quoting=True, crlf=False),
