@@ -23,12 +23,12 @@ from trackdeg.core.dynamics import support_dynamic_stiffness
 from trackdeg.core.indicators import degradation_differences, end_deviation, indicators
 from trackdeg.core.kernels import harmonic_count
 from trackdeg.core.params import NOMINAL_SUPPORT, RAIL_PROFILES, Rail, Support, Track, Wheel, hotspot_track
-from trackdeg.core.passes import solve_pass
+from trackdeg.core.passes import NodeCache, solve_pass
 from trackdeg.core.receptance import receptance
 from trackdeg.core.solution import SolverSettings
 from trackdeg.core.solver import solve
 from trackdeg.core.structured_kernel import StructuredKernel
-from trackdeg.errors import ConvergenceWarning, ParameterError
+from trackdeg.errors import ConvergenceWarning, ParameterError, SolverInvariantError
 
 # The physics tests below read the numbers of nh = 1 solves whose truncation estimate is near
 # or above the 0.5 % tolerance (flagged with a ConvergenceWarning); the convergence tests
@@ -486,3 +486,42 @@ def test_solve_hotspot_chooses_lengths_that_meet_the_end_criterion() -> None:
     assert (r.settings["n1"], r.settings["n2"], r.settings["n3"]) == (n1, 2, n3)
     # the calibrated lengths leave the period PERIOD_SHARE of the tolerance (at nh = 1)
     assert r.settings["end_deviation"] <= 0.25 * 0.005 * 1.1
+
+
+@pytest.mark.parametrize("name", ["multi", "many", "wide", "measured", "measured_even"])
+def test_integral_in_node_chunks_equals_one_product(name: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The theta(0) integral taken over chunks of a few nodes (the bounded-memory form of
+    StructuredKernel.integral) gives the pass of the default chunking to rounding, on every
+    Woodbury path (low-rank, class-pair by two products and by DFT, class space)."""
+    track = CASES[name]()
+    a = solve_pass(track, WHEEL, 140 * KMH, 1, SolverSettings())
+    monkeypatch.setattr(StructuredKernel, "INTEGRAL_CHUNK_WORDS", 1)  # one node per chunk
+    b = solve_pass(track, WHEEL, 140 * KMH, 1, SolverSettings())
+    np.testing.assert_array_equal(a.quad_theta.omega, b.quad_theta.omega)
+    np.testing.assert_allclose(b.theta0, a.theta0, rtol=1e-12, atol=1e-12 * np.abs(a.theta0).max())
+    np.testing.assert_allclose(b.energy, a.energy, rtol=1e-11)
+
+
+def test_node_cache_keeps_exactly_the_undiscarded_nodes() -> None:
+    """NodeCache drops what the adaptive rule abandoned (compacting a part once a quarter of
+    it is dead) and hands back every kept node's data with its position in the final rule."""
+    rng = np.random.default_rng(7)
+    cache = NodeCache()
+    parts = [np.sort(rng.uniform(0.0, 1e4, size)) for size in (30, 12, 8)]
+    for om in parts:
+        cache.add({"omega": om, "value": 2.0 * om, "block": np.outer(om, [1.0, -1.0])})
+    every = np.concatenate(parts)
+    cache.discard(parts[0][:3])  # 10 % of the first part: marked, not copied
+    cache.discard(parts[0][3:10])  # now a third of it: compacted
+    cache.discard(parts[2])  # a whole part: gone
+    final = np.sort(np.setdiff1d(every, np.concatenate([parts[0][:10], parts[2]])))
+    got = cache.parts_of(final)
+    assert len(got) == 2
+    seen = np.concatenate([pos for pos, _ in got])
+    np.testing.assert_array_equal(np.sort(seen), np.arange(final.size))
+    for pos, prep in got:
+        np.testing.assert_array_equal(prep["omega"], final[pos])
+        np.testing.assert_array_equal(prep["value"], 2.0 * final[pos])
+        np.testing.assert_array_equal(prep["block"][:, 1], -final[pos])
+    with pytest.raises(SolverInvariantError):
+        cache.parts_of(final[:-1])  # a kept node the final rule does not hold

@@ -29,9 +29,9 @@ from trackdeg.core.kernels import DenseKernel, Kernel, Method, harmonic_count, s
 from trackdeg.core.params import Track, Wheel
 from trackdeg.core.solution import SolverSettings
 from trackdeg.core.structured_kernel import StructuredKernel, apply_reference_class, reference_class
-from trackdeg.errors import ParameterError
+from trackdeg.errors import ParameterError, SolverInvariantError
 
-__all__ = ["PANEL_RATIO", "PANEL_STEP", "Pass", "contact_force", "cutoff_frequency", "initial_panels",
+__all__ = ["PANEL_RATIO", "PANEL_STEP", "NodeCache", "Pass", "contact_force", "cutoff_frequency", "initial_panels",
            "make_kernel", "sleeper_harmonics_of", "solve_pass"]
 
 
@@ -107,6 +107,72 @@ def initial_panels(fmap: quad.FrequencyMap, speed: float, track: Track, nt: int)
     tail = 1.0 + np.array([0.0, 0.5, 0.75, 0.875, 0.9375, 1.0])
     tau = np.concatenate([tau[tau < 1.0], tail])
     return np.stack([tau[:-1], tau[1:]], axis=1)
+
+
+class NodeCache:
+    """The prepared kernel data of the nodes an adaptive rule may still keep.
+
+    :func:`trackdeg.core.quadrature.adaptive` evaluates the integrand round by round and tells
+    which nodes it abandoned (the panels it split); the parts of those nodes are dropped at
+    once, so a pass holds the data of (about) its final rule's nodes, once, and never a
+    gathered copy of them: the theta(0) integral and the first round of the energy integral
+    run part by part (:meth:`parts_of`).
+    """
+
+    #: A part is compacted (its live nodes copied out) once this fraction of it is dead [-].
+    COMPACT_AT = 0.25
+
+    def __init__(self) -> None:
+        self._parts: list[dict[str, np.ndarray]] = []
+        self._alive: list[np.ndarray] = []
+
+    def add(self, prep: dict[str, np.ndarray]) -> None:
+        """Keep the prepared data of one integrand call (its nodes under ``"omega"``)."""
+        self._parts.append(prep)
+        self._alive.append(np.ones(prep["omega"].size, dtype=bool))
+
+    def discard(self, omega: np.ndarray) -> None:
+        """Forget the data of the nodes ``omega`` [rad/s] (exact values of earlier calls)."""
+        for j, part in enumerate(self._parts):
+            dead = np.isin(part["omega"], omega)
+            if not dead.any():
+                continue
+            self._alive[j] &= ~dead
+            alive = self._alive[j]
+            if alive.sum() <= (1.0 - self.COMPACT_AT) * alive.size:
+                self._parts[j] = {k: v[alive] for k, v in part.items()}
+                self._alive[j] = np.ones(int(alive.sum()), dtype=bool)
+        keep = [j for j, a in enumerate(self._alive) if a.any()]
+        self._parts = [self._parts[j] for j in keep]
+        self._alive = [self._alive[j] for j in keep]
+
+    def parts_of(self, omega: np.ndarray) -> list[tuple[np.ndarray, dict[str, np.ndarray]]]:
+        """The kept data as (positions in ``omega``, the part's data of those nodes), one per part.
+
+        Raises
+        ------
+        SolverInvariantError
+            The kept nodes are not exactly ``omega`` (a solver defect).
+        """
+        order = np.argsort(omega, kind="stable")
+        out = []
+        count = 0
+        for part, alive in zip(self._parts, self._alive, strict=True):
+            sub = part if alive.all() else {k: v[alive] for k, v in part.items()}
+            at = np.searchsorted(omega, sub["omega"], sorter=order)
+            pos = order[np.minimum(at, omega.size - 1)]
+            if not np.array_equal(omega[pos], sub["omega"]):
+                raise SolverInvariantError("a kept quadrature node is not in the final rule")
+            out.append((pos, sub))
+            count += pos.size
+        if count != omega.size:  # pragma: no cover - internal invariant
+            raise SolverInvariantError("quadrature nodes missing from the kernel cache")
+        return out
+
+    def clear(self) -> None:
+        """Forget every part."""
+        self._parts.clear()
+        self._alive.clear()
 
 
 @dataclass(frozen=True)
@@ -243,19 +309,23 @@ def solve_pass(
     n = kern.lay.n
     probe = np.zeros(M, dtype=complex)
     probe[nt] = 1.0
-    cache: list[dict[str, np.ndarray]] = []
+    cache = NodeCache()
 
     def f_probe(om: np.ndarray) -> np.ndarray:
         prep = kern.prepare(om, om / speed)
-        cache.append(prep)
+        cache.add(prep)
         return kern.monitor(prep, probe)
 
-    _, q1, ok1 = quad.adaptive(f_probe, panels, fmap, rtol, per_component=False, max_panels=max_panels)
-    prep1 = select_prepared(cache, q1.omega)
+    _, q1, ok1 = quad.adaptive(f_probe, panels, fmap, rtol, per_component=False, max_panels=max_panels,
+                               discard=cache.discard)
+    parts = cache.parts_of(q1.omega)  # the final rule's data, part by part (no gathered copy)
     cache.clear()
-    A = kern.integral(prep1, q1.weight)
+    A = np.zeros((M, M), dtype=complex)
+    for pos, prep in parts:
+        A += kern.integral(prep, q1.weight[pos])
     # Theta(-omega) = P conj(Theta(omega)) P, P flips m -> -m  (real-signal symmetry)
     theta0 = (A + np.conj(A[::-1, ::-1])) / (2.0 * np.pi)
+    del A
 
     # --- contact force harmonics, Eqs. 36-40
     F = contact_force(theta0, n, wheel, speed, Omega)
@@ -264,9 +334,12 @@ def solve_pass(
         lay = kern.lay
         b0 = int(lay.mask[0].sum())
         pos0 = lay.members[0][:b0]  # harmonics n = 0 mod N, ascending
-        y0, d0, gD0 = reference_class(prep1, b0)
-        A0 = -np.einsum("k,ka,kb->ab", q1.weight * gD0, y0, y0)
-        A0[np.diag_indices(b0)] = q1.weight @ d0
+        A0 = np.zeros((b0, b0), dtype=complex)
+        for pos, prep in parts:
+            y0, d0, gD0 = reference_class(prep, b0)
+            w0 = q1.weight[pos]
+            A0 -= np.einsum("k,ka,kb->ab", w0 * gD0, y0, y0)
+            A0[np.diag_indices(b0)] += w0 @ d0 + np.einsum("k,ka,ka->a", w0 * gD0, y0, y0)
         theta_u = (A0 + np.conj(A0[::-1, ::-1])) / (2.0 * np.pi)
         F_u = contact_force(theta_u, n[pos0], wheel, speed, Omega)
         ref = kern.ref_arrays
@@ -276,17 +349,29 @@ def solve_pass(
     expo = np.exp(2j * np.pi * np.outer(n, np.arange(N)) / N)  # (M, N): sum_m exp(j 2 pi m i / N)
     spectra: list[dict[str, np.ndarray]] = []
 
-    def f_energy(om: np.ndarray) -> np.ndarray:
-        prep = prep1 if np.array_equal(om, q1.omega) else kern.prepare(om, om / speed, for_integral=False)
+    def rail_at(prep: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray | None]:
         # w_b(x_i, omega) = -(1/v) sum_m exp(j 2 pi m i/N) (Theta F)_m, without exp(-j omega x_i/v)
         wb = -(kern.apply(prep, F) @ expo) / speed
+        # the uniform track: every support sees -(1/v) sum_{m in class 0} (Theta_u F_u)_m
+        wb_u = -apply_reference_class(*reference_class(prep, b0), F_u).sum(axis=1) / speed if uni else None
+        return wb, wb_u
+
+    def f_energy(om: np.ndarray) -> np.ndarray:
+        if parts and np.array_equal(om, q1.omega):  # the first round: theta(0)'s nodes, part by part
+            wb = np.empty((om.size, N), dtype=complex)
+            wb_u = np.empty(om.size, dtype=complex) if uni else None
+            for pos, prep in parts:
+                wb[pos], u = rail_at(prep)
+                if wb_u is not None:
+                    wb_u[pos] = u
+            parts.clear()  # no later round is at these nodes
+        else:
+            wb, wb_u = rail_at(kern.prepare(om, om / speed, for_integral=False))
         spectra.append({"omega": om, "wb": wb})
         T = sleeper_transfer(pk, pc, ms, bk, bc, om[:, None])
         vs = 1j * om[:, None] * T * wb
         out = (np.abs(vs) ** 2) * (bc / np.pi)[None, :]
-        if uni:
-            # the uniform track: every support sees -(1/v) sum_{m in class 0} (Theta_u F_u)_m
-            wb_u = -apply_reference_class(*reference_class(prep, b0), F_u).sum(axis=1) / speed
+        if wb_u is not None:
             vs_u = 1j * om * sleeper_transfer(*ref, om) * wb_u
             out = np.concatenate([out, ((np.abs(vs_u) ** 2) * (ref[4] / np.pi))[:, None]], axis=1)
         energy_density: np.ndarray = out

@@ -124,6 +124,7 @@ def adaptive(
     floor: float = 1e-3,
     max_rounds: int = 40,
     max_panels: int = 20000,
+    discard: Callable[[np.ndarray], None] | None = None,
 ) -> tuple[np.ndarray, Quadrature, bool]:
     """Integrate ``integrand`` over the panels, splitting the worst ones until converged.
 
@@ -138,6 +139,9 @@ def adaptive(
         ``rtol`` times its own integral (components below ``floor`` times the largest are
         measured against that floor); otherwise the 2-norm of the error vector against the
         2-norm of the integral.
+    discard : callable, optional
+        Called after each round with the nodes [rad/s] of the panels split in it, which the
+        final rule will not hold (a caller that keeps per-node data drops theirs).
 
     Returns
     -------
@@ -184,6 +188,8 @@ def adaptive(
         split[order[:n_split]] = True
         done_sum = done_sum + ik[~split].sum(axis=0)
         done_panels.append(active[~split])
+        if discard is not None:
+            discard(om[split].ravel())
         s = active[split]
         mid = 0.5 * (s[:, 0] + s[:, 1])
         active = np.concatenate([np.stack([s[:, 0], mid], 1), np.stack([mid, s[:, 1]], 1)])

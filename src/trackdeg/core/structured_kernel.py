@@ -222,6 +222,10 @@ class StructuredKernel(Kernel):
     #: independent of r) wins: crossover at r = 12 for N = 33 and 12-16 for N = 60 on the
     #: development machine (``benchmarks/bench_kernel.py``).
     LOW_RANK_MAX = 11
+    #: Largest temporary of :meth:`integral`'s Woodbury part [complex words]: the nodes are
+    #: taken in chunks so that one pass's memory does not grow with its node count times M r
+    #: (4 Mi words = 64 MiB; a chunk of an M = 1,300 pass still has ~1,600 columns for the BLAS product).
+    INTEGRAL_CHUNK_WORDS = 2**22
 
     def class_core(self, prep: dict[str, np.ndarray]) -> np.ndarray:
         """Zhat (K, N, N) = Phi Z Phi^H with Phi_qi = exp(-j 2 pi q d_i / N): the Woodbury
@@ -252,11 +256,21 @@ class StructuredKernel(Kernel):
         if r > self.LOW_RANK_MAX:
             # many differing supports: per class pair (q, p) the Woodbury part
             # -sum_k w_k y_k[q, a] Zhat_k[q, p] y_k[p, c], one (b x K)(K x N b) product per q
-            zt = np.ascontiguousarray(self.class_core(prep).transpose(1, 0, 2))  # (q, K, p)
-            wyt = np.ascontiguousarray(wy.transpose(1, 2, 0))  # (q, a, K)
-            full = np.empty((N, b, N * b), dtype=complex)
-            for q in range(N):
-                np.matmul(wyt[q], (zt[q][:, :, None] * y).reshape(K, N * b), out=full[q])
+            # (over chunks of nodes, so that the core's transposed copy stays within
+            # INTEGRAL_CHUNK_WORDS)
+            full = np.zeros((N, b, N * b), dtype=complex)
+            step = max(1, self.INTEGRAL_CHUNK_WORDS // (2 * N * N + N * b))
+            keys = ("Zhat",) if "Zhat" in prep else ("Z", "PZ")
+            for s in range(0, K, step):
+                sl = slice(s, min(K, s + step))
+                k = sl.stop - sl.start
+                core = self.class_core({key: prep[key][sl] for key in keys})
+                zt = np.ascontiguousarray(core.transpose(1, 0, 2))  # (q, k, p)
+                del core
+                wyt = np.ascontiguousarray(wy[sl].transpose(1, 2, 0))  # (q, a, k)
+                ys = y[sl]
+                for q in range(N):
+                    full[q] += wyt[q] @ (zt[q][:, :, None] * ys).reshape(k, N * b)
             full = -full.reshape(N, b, N, b)
             iq = np.arange(N)
             full[iq, :, iq, :] += blocks
@@ -266,13 +280,19 @@ class StructuredKernel(Kernel):
         rows, cols, src = self._block_index
         acc[rows, cols] = blocks.reshape(-1)[src]
         if r:
-            # few: sum_k w_k (U_k Z_k)(V_k) as one (M x K r)(K r x M) product (BLAS-bound)
-            yh = self._to_harmonics(y)
-            # U_k Z_k = y_n (Phi Z_k)[q_n, :]: the (N r) product per node, then gathered by class
-            pz = prep["PZ"][:, self.lay.cls, :]  # (K, M, r)
-            L = np.ascontiguousarray(((weight[:, None] * yh)[:, :, None] * pz).transpose(1, 0, 2))  # (M, K, r)
-            R = yh[:, None, :] * self.phi.conj().T[None, :, :]  # (K, r, M)
-            acc -= L.reshape(self.M, K * r) @ R.reshape(K * r, self.M)
+            # few: sum_k w_k (U_k Z_k)(V_k) as (M x k r)(k r x M) products (BLAS-bound), over
+            # chunks of k nodes whose two factors stay within INTEGRAL_CHUNK_WORDS
+            step = max(1, self.INTEGRAL_CHUNK_WORDS // (2 * self.M * r))
+            conj_phi = self.phi.conj().T[None, :, :]  # (1, r, M)
+            for s in range(0, K, step):
+                sl = slice(s, min(K, s + step))
+                k = sl.stop - sl.start
+                yh = self._to_harmonics(y[sl])
+                # U_k Z_k = y_n (Phi Z_k)[q_n, :]: the (N r) product per node, gathered by class
+                pz = prep["PZ"][sl][:, self.lay.cls, :]  # (k, M, r)
+                L = np.ascontiguousarray(((weight[sl, None] * yh)[:, :, None] * pz).transpose(1, 0, 2))  # (M, k, r)
+                R = yh[:, None, :] * conj_phi  # (k, r, M)
+                acc -= L.reshape(self.M, k * r) @ R.reshape(k * r, self.M)
         return acc
 
 
