@@ -19,22 +19,19 @@ peak RSS of each worker process is printed (``pytest -s``; figures in docs/SCALI
 
 from __future__ import annotations
 
-import contextlib
 import os
 import resource
 import shutil
-import signal
-import socket
 import subprocess
 import sys
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import pytest
 
+from processes import Processes, free_port, wait_for
 from trackdeg.testing.synthetic import write_network
 
 #: Tests that start a Dask scheduler and worker processes (the ``distributed`` CLI).
@@ -46,95 +43,6 @@ BIN = Path(sys.executable).parent
 KM, SEED = 1.0, 1
 START_TIMEOUT_S = 90
 RUN_TIMEOUT_S = 600
-
-
-# --------------------------------------------------------------------------------------
-# Processes: started in their own session, stopped by PID with all their descendants
-# --------------------------------------------------------------------------------------
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def kill_tree(pid: int, sig: int) -> list[Any]:
-    """Send ``sig`` to ``pid`` and every descendant; the processes signalled."""
-    import psutil
-
-    try:
-        root = psutil.Process(pid)
-        procs = [root, *root.children(recursive=True)]
-    except psutil.NoSuchProcess:
-        return []
-    for p in procs:
-        with contextlib.suppress(psutil.NoSuchProcess):
-            p.send_signal(sig)
-    return procs
-
-
-@dataclass
-class Started:
-    name: str
-    proc: subprocess.Popen[bytes]
-    log: Path
-
-
-class Processes:
-    """Every process the test starts; :meth:`stop_all` ends them by PID (SIGTERM, then SIGKILL),
-    descendants included, newest first."""
-
-    def __init__(self, logs: Path) -> None:
-        self.logs = logs
-        logs.mkdir(parents=True, exist_ok=True)
-        self.started: list[Started] = []
-
-    def start(self, name: str, argv: list[str], env: Mapping[str, str], cwd: Path) -> Started:
-        log = self.logs / f"{name}.log"
-        with log.open("wb") as f:
-            proc = subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT, env=dict(env), cwd=cwd,
-                                    start_new_session=True)
-        started = Started(name, proc, log)
-        self.started.append(started)
-        return started
-
-    def tail(self, lines: int = 40) -> str:
-        out = []
-        for s in self.started:
-            text = s.log.read_text(errors="replace").splitlines()[-lines:]
-            out.append(f"----- {s.name} (pid {s.proc.pid}, rc {s.proc.poll()}) -----\n" + "\n".join(text))
-        return "\n".join(out)
-
-    def stop_all(self) -> None:
-        import psutil
-
-        for s in reversed(self.started):
-            family = kill_tree(s.proc.pid, signal.SIGTERM)
-            _, alive = psutil.wait_procs(family, timeout=10)
-            for p in alive:
-                with contextlib.suppress(psutil.NoSuchProcess):
-                    p.kill()
-            psutil.wait_procs(alive, timeout=10)
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                s.proc.wait(timeout=10)
-
-
-def wait_for(what: str, check: Callable[[], Any], processes: Processes, timeout: float = START_TIMEOUT_S) -> Any:
-    """Poll ``check`` until it returns something truthy; fail with the logs after ``timeout`` [s]."""
-    deadline = time.monotonic() + timeout
-    last: Any = None
-    while time.monotonic() < deadline:
-        for s in processes.started:
-            if s.proc.poll() is not None:
-                pytest.fail(f"{s.name} exited while waiting for {what}:\n{processes.tail()}")
-        try:
-            last = check()
-        except Exception as exc:  # not up yet
-            last = exc
-        else:
-            if last:
-                return last
-        time.sleep(0.25)
-    pytest.fail(f"timed out after {timeout:.0f} s waiting for {what} (last: {last!r})\n{processes.tail()}")
 
 
 def base_env(tmp: Path) -> dict[str, str]:
@@ -270,7 +178,8 @@ def test_run_on_a_dask_cluster_of_worker_processes(tmp_path: Path) -> None:
         assert serial.returncode == 0, serial.stdout[-3000:] + serial.stderr[-3000:]
 
         with Client(scheduler, timeout=30) as client:
-            wait_for("2 Dask workers", lambda: len(client.scheduler_info(n_workers=-1)["workers"]) == 2, processes)
+            wait_for("2 Dask workers", lambda: len(client.scheduler_info(n_workers=-1)["workers"]) == 2, processes,
+                     START_TIMEOUT_S)
             client.run(watch_opens(str(client_dir)))
             sees = client.run(lambda: Path(files["profile"]).exists())
             assert len(sees) == 2

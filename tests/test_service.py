@@ -27,7 +27,6 @@ import os
 import re
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -39,6 +38,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+
+import processes
+from processes import Processes, Started, free_port
 
 #: The end-to-end tests: they start the whole service (and need PostgreSQL).
 service = pytest.mark.service
@@ -54,104 +56,10 @@ KILL_AFTER_SOLVES = 4
 TERMINAL = {"COMPLETED", "FAILED", "CRASHED", "CANCELLED"}
 
 
-# --------------------------------------------------------------------------------------
-# Processes: started in their own session, stopped by PID with all their descendants
-# --------------------------------------------------------------------------------------
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def kill_tree(pid: int, sig: int = signal.SIGKILL) -> list[int]:
-    """Send ``sig`` to ``pid`` and every descendant (children of a Prefect worker run in their
-    own session, so a process group is not enough); returns the PIDs signalled."""
-    import psutil
-
-    try:
-        root = psutil.Process(pid)
-        procs = [root, *root.children(recursive=True)]
-    except psutil.NoSuchProcess:
-        return []
-    for p in procs:
-        with contextlib.suppress(psutil.NoSuchProcess):
-            p.send_signal(sig)
-    return [p.pid for p in procs]
-
-
-@dataclass
-class Started:
-    name: str
-    proc: subprocess.Popen[bytes]
-    log: Path
-
-
-class Services:
-    """Every process the test starts; :meth:`stop_all` ends them (SIGTERM, then SIGKILL) by PID,
-    descendants included, newest first."""
-
-    def __init__(self, logs: Path) -> None:
-        self.logs = logs
-        logs.mkdir(parents=True, exist_ok=True)
-        self.started: list[Started] = []
-
-    def start(self, name: str, argv: list[str], env: Mapping[str, str]) -> Started:
-        log = self.logs / f"{name}.log"
-        with log.open("wb") as f:
-            proc = subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT, env=dict(env), cwd=self.logs,
-                                    start_new_session=True)
-        started = Started(name, proc, log)
-        self.started.append(started)
-        return started
-
-    def tail(self, name: str | None = None, lines: int = 40) -> str:
-        out = []
-        for s in self.started:
-            if name is None or s.name == name:
-                text = s.log.read_text(errors="replace").splitlines()[-lines:]
-                out.append(f"----- {s.name} (pid {s.proc.pid}, rc {s.proc.poll()}) -----\n" + "\n".join(text))
-        return "\n".join(out)
-
-    def kill(self, started: Started) -> None:
-        """SIGKILL a process and its descendants now (a crash)."""
-        kill_tree(started.proc.pid, signal.SIGKILL)
-        started.proc.wait(timeout=30)
-
-    def stop_all(self) -> None:
-        import psutil
-
-        for s in reversed(self.started):
-            try:
-                family = [psutil.Process(s.proc.pid), *psutil.Process(s.proc.pid).children(recursive=True)]
-            except psutil.NoSuchProcess:
-                family = []
-            kill_tree(s.proc.pid, signal.SIGTERM)
-            _, alive = psutil.wait_procs(family, timeout=10)
-            for p in alive:
-                with contextlib.suppress(psutil.NoSuchProcess):
-                    p.kill()
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                s.proc.wait(timeout=10)
-            psutil.wait_procs(alive, timeout=10)
-
-
-def wait_for(what: str, check: Callable[[], Any], timeout: float, services: Services, interval: float = 0.25) -> Any:
-    """Poll ``check`` until it returns something truthy; fail with the logs after ``timeout`` [s]."""
-    deadline = time.monotonic() + timeout
-    last: Any = None
-    while time.monotonic() < deadline:
-        for s in services.started:
-            if s.proc.poll() is not None and s.name.startswith(("prefect-server", "dask")):
-                pytest.fail(f"{s.name} exited while waiting for {what}:\n{services.tail(s.name)}")
-        try:
-            last = check()
-        except Exception as exc:  # not up yet
-            last = exc
-        else:
-            if last:
-                return last
-        time.sleep(interval)
-    pytest.fail(f"timed out after {timeout:.0f} s waiting for {what} (last: {last!r})\n{services.tail()}")
+def wait_for(what: str, check: Callable[[], Any], timeout: float, services: Processes, interval: float = 0.25) -> Any:
+    """:func:`processes.wait_for` with the service's vital processes: the Prefect server and the
+    Dask cluster (a Prefect worker may exit: it is killed on purpose)."""
+    return processes.wait_for(what, check, services, timeout, interval=interval, vital=("prefect-server", "dask"))
 
 
 # --------------------------------------------------------------------------------------
@@ -274,7 +182,7 @@ def finished(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
 # --------------------------------------------------------------------------------------
 @dataclass
 class Topology:
-    services: Services
+    services: Processes
     api: Api
     env: dict[str, str]  # for clients of the server (trackdeg deploy, prefect CLI, workers)
     scheduler: str
@@ -336,7 +244,7 @@ def base_env(tmp: Path) -> dict[str, str]:
 def topology(pg_admin_url: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Topology]:
     """The whole service, started once for this module; every process stopped by PID at the end."""
     tmp = tmp_path_factory.mktemp("service")
-    services = Services(tmp / "logs")
+    services = Processes(tmp / "logs")
     with contextlib.ExitStack() as stack:
         db = stack.enter_context(databases(pg_admin_url))
         out, mounted = stack.enter_context(separate_filesystem(tmp / "outfs"))
