@@ -223,7 +223,8 @@ def _fmt_value(name: str, value: str) -> str:
 
 def plot_design_chart(t: Tables, folder: Path) -> list[Path]:
     """Figs. 9-10 of [1]: MDD surfaces over k_b x log k_p per speed, and MDD/RMS contours at the largest r
-    with the optimum k_p marked; ``design_surfaces.png``, ``design_contours.png``."""
+    with the optimum k_p and the points that are not converged marked; ``design_surfaces.png``,
+    ``design_contours.png``."""
     plt = pyplot()
     grid, opt = t["grid"], t["optimum"]
     speeds = sorted(grid["speed_kmh"].unique())
@@ -254,6 +255,11 @@ def plot_design_chart(t: Tables, folder: Path) -> list[Path]:
             a.contour(p.columns, p.index, p.to_numpy(), levels=14, colors="k", linewidths=0.3)
             fig.colorbar(cs, ax=a, label=f"{col[:-2].upper()} [J]")
             a.plot(o["kb_MN"], o[ocol], "r*-", ms=8, label="optimum k_p")
+            if "converged" in g:  # the points whose error estimate is above the tolerance
+                flagged = g[~g["converged"].astype(bool)]
+                if len(flagged):
+                    a.plot(flagged["kb_MN"], flagged["kp_MN"], "wx", ms=4, mew=0.8,
+                           label=f"not converged ({len(flagged)})")
             a.set(yscale="log", xlabel="k_b [MN/m]", ylabel="k_p [MN/m]",
                   title=f"{col[:-2].upper()}, {v:g} km/h, r = {rmax:g}")
             a.legend(fontsize=7)
