@@ -10,7 +10,8 @@ workers are awaited, and the whole command a user types is timed: ``trackdeg run
 --dask tcp://127.0.0.1:PORT PROFILE OPERATIONS --db sqlite:///... --out ...`` (mapping, harmonic
 calibration, solves on the cluster, store, recordings). The network is ``trackdeg synth --km K
 --seed 2026`` (Parquet). Printed: the wall time of each run, the step times the run reports
-(``--json``) and the ratio per pair. Both runs of a pair must store the same ranking.
+(``--json``), each worker process's peak RSS and the ratio per pair; whether both runs of a
+pair stored the same ranking.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -64,18 +66,19 @@ def run_on_cluster(workers: int, files: tuple[Path, Path], tmp: Path, env: dict[
         with Client(scheduler, timeout=30) as client:
             wait_for(f"{workers} Dask workers",
                      lambda: len(client.scheduler_info(n_workers=-1)["workers"]) == workers, processes, 120)
-        db = here / "store.db"
-        t0 = time.perf_counter()
-        done = subprocess.run([str(BIN / "trackdeg"), "run", "--no-prefect", "--dask", scheduler, str(files[0]),
-                               str(files[1]), "--db", f"sqlite:///{db}", "--out", str(here / "out"), "--json"],
-                              env=env, cwd=here, capture_output=True, text=True, check=False)
-        wall = time.perf_counter() - t0
+            db = here / "store.db"
+            t0 = time.perf_counter()
+            done = subprocess.run([str(BIN / "trackdeg"), "run", "--no-prefect", "--dask", scheduler, str(files[0]),
+                                   str(files[1]), "--db", f"sqlite:///{db}", "--out", str(here / "out"), "--json"],
+                                  env=env, cwd=here, capture_output=True, text=True, check=False)
+            wall = time.perf_counter() - t0
+            peaks = client.run(lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)  # KiB
         if done.returncode != 0:
             raise SystemExit(f"trackdeg run failed ({done.returncode}):\n{done.stderr[-3000:]}\n{processes.tail()}")
         report = json.loads(done.stdout)
         ranking = [(h.get("hotspot_key"), h.get("rank"), h.get("score_J_per_year")) for h in report["top"]]
         return {"workers": workers, "wall_s": wall, "timings": report["timings_s"], "ranking": ranking,
-                "evaluations": report["n_evaluations"]}
+                "evaluations": report["n_evaluations"], "worker_peak_MiB": sorted(v / 1024 for v in peaks.values())}
     finally:
         processes.stop_all()
         shutil.rmtree(here, ignore_errors=True)
@@ -101,8 +104,9 @@ def main() -> None:
             for w in order:
                 t = got[w]["timings"]
                 steps = ", ".join(f"{k} {v:.1f} s" for k, v in t.items() if isinstance(v, (int, float)))
-                print(f"pair {i + 1}: {w} worker(s): {got[w]['wall_s']:.1f} s, {got[w]['evaluations']} evaluations "
-                      f"({steps})", flush=True)
+                peak = ", ".join(f"{m:.0f}" for m in got[w]["worker_peak_MiB"])
+                print(f"pair {i + 1}: {w} worker(s): {got[w]['wall_s']:.1f} s, {got[w]['evaluations']} evaluations, "
+                      f"peak RSS per worker {peak} MiB ({steps})", flush=True)
             print(f"pair {i + 1}: speed-up 2 vs 1 workers {got[1]['wall_s'] / got[2]['wall_s']:.2f} "
                   f"(same ranking: {same})", flush=True)
 

@@ -503,25 +503,41 @@ def test_integral_in_node_chunks_equals_one_product(name: str, monkeypatch: pyte
 
 
 def test_node_cache_keeps_exactly_the_undiscarded_nodes() -> None:
-    """NodeCache drops what the adaptive rule abandoned (compacting a part once a quarter of
-    it is dead) and hands back every kept node's data with its position in the final rule."""
+    """NodeCache drops what the adaptive rule abandoned in each round (by position in that
+    round's call, compacting a part once a quarter of it is dead) and hands back every kept
+    node's data with its position in the final rule, each position once."""
     rng = np.random.default_rng(7)
     cache = NodeCache()
-    parts = [np.sort(rng.uniform(0.0, 1e4, size)) for size in (30, 12, 8)]
-    for om in parts:
-        cache.add({"omega": om, "value": 2.0 * om, "block": np.outer(om, [1.0, -1.0])})
-    every = np.concatenate(parts)
-    cache.discard(parts[0][:3])  # 10 % of the first part: marked, not copied
-    cache.discard(parts[0][3:10])  # now a third of it: compacted
-    cache.discard(parts[2])  # a whole part: gone
-    final = np.sort(np.setdiff1d(every, np.concatenate([parts[0][:10], parts[2]])))
+
+    def part(om: np.ndarray) -> dict[str, np.ndarray]:
+        return {"omega": om, "value": 2.0 * om, "block": np.outer(om, [1.0, -1.0])}
+
+    first = np.sort(rng.uniform(0.0, 1e4, 30))
+    cache.add(part(first))
+    cache.discard(np.arange(30) < 3)  # 10 % of it: marked, not copied
+    assert len(cache._parts) == 1
+    assert cache._parts[0]["omega"].size == 30
+    cache.discard(np.arange(30) < 10)  # now a third: compacted to its 20 live nodes
+    assert cache._parts[0]["omega"].size == 20
+    second = np.sort(rng.uniform(0.0, 1e4, 12))
+    second[0] = first[15]  # a node of the same omega as a kept one (two panels sharing it)
+    cache.add(part(second))
+    third = np.sort(rng.uniform(0.0, 1e4, 8))
+    cache.add(part(third))
+    cache.discard(np.ones(8, dtype=bool))  # the whole newest part: gone
+    assert len(cache._parts) == 2
+    final = np.sort(np.concatenate([first[10:], second]))
     got = cache.parts_of(final)
     assert len(got) == 2
+    assert not cache._parts
     seen = np.concatenate([pos for pos, _ in got])
-    np.testing.assert_array_equal(np.sort(seen), np.arange(final.size))
+    np.testing.assert_array_equal(np.sort(seen), np.arange(final.size))  # each position once
     for pos, prep in got:
         np.testing.assert_array_equal(prep["omega"], final[pos])
         np.testing.assert_array_equal(prep["value"], 2.0 * final[pos])
         np.testing.assert_array_equal(prep["block"][:, 1], -final[pos])
-    with pytest.raises(SolverInvariantError):
-        cache.parts_of(final[:-1])  # a kept node the final rule does not hold
+    for wrong in (final[:-1], np.append(final[:-1], final[-1] + 1.0)):  # one node too few; one not kept
+        cache = NodeCache()
+        cache.add(part(final))
+        with pytest.raises(SolverInvariantError):
+            cache.parts_of(wrong)

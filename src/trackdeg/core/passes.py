@@ -112,11 +112,12 @@ def initial_panels(fmap: quad.FrequencyMap, speed: float, track: Track, nt: int)
 class NodeCache:
     """The prepared kernel data of the nodes an adaptive rule may still keep.
 
-    :func:`trackdeg.core.quadrature.adaptive` evaluates the integrand round by round and tells
-    which nodes it abandoned (the panels it split); the parts of those nodes are dropped at
-    once, so a pass holds the data of (about) its final rule's nodes, once, and never a
-    gathered copy of them: the theta(0) integral and the first round of the energy integral
-    run part by part (:meth:`parts_of`).
+    :func:`trackdeg.core.quadrature.adaptive` evaluates the integrand once per round (one part
+    here per call) and then says which of that round's nodes it abandoned (those of the panels it
+    split); they are dropped at once, so a pass holds the data of (about) its final rule's nodes,
+    once, and never a gathered copy of them: the theta(0) integral and the first round of the
+    energy integral run part by part (:meth:`parts_of`). Nodes are told apart by position, not by
+    value: two panels may share a node's omega.
     """
 
     #: A part is compacted (its live nodes copied out) once this fraction of it is dead [-].
@@ -127,52 +128,108 @@ class NodeCache:
         self._alive: list[np.ndarray] = []
 
     def add(self, prep: dict[str, np.ndarray]) -> None:
-        """Keep the prepared data of one integrand call (its nodes under ``"omega"``)."""
+        """Keep the prepared data of one integrand call.
+
+        Parameters
+        ----------
+        prep : dict
+            Per-node arrays with the nodes on axis 0 (``Kernel.prepare``), the nodes [rad/s]
+            under ``"omega"``.
+        """
         self._parts.append(prep)
         self._alive.append(np.ones(prep["omega"].size, dtype=bool))
 
-    def discard(self, omega: np.ndarray) -> None:
-        """Forget the data of the nodes ``omega`` [rad/s] (exact values of earlier calls)."""
-        for j, part in enumerate(self._parts):
-            dead = np.isin(part["omega"], omega)
-            if not dead.any():
-                continue
-            self._alive[j] &= ~dead
-            alive = self._alive[j]
-            if alive.sum() <= (1.0 - self.COMPACT_AT) * alive.size:
-                self._parts[j] = {k: v[alive] for k, v in part.items()}
-                self._alive[j] = np.ones(int(alive.sum()), dtype=bool)
-        keep = [j for j, a in enumerate(self._alive) if a.any()]
-        self._parts = [self._parts[j] for j in keep]
-        self._alive = [self._alive[j] for j in keep]
+    def discard(self, split: np.ndarray) -> None:
+        """Forget the nodes of the newest part where ``split`` is True.
+
+        Parameters
+        ----------
+        split : ndarray
+            Boolean, one per node of the newest part (the last :meth:`add`): the nodes the
+            adaptive rule abandoned in that round.
+        """
+        if not self._parts:
+            return
+        alive = self._alive[-1]
+        alive &= ~np.asarray(split, dtype=bool)
+        n = int(alive.sum())
+        if n == 0:
+            self._parts.pop()
+            self._alive.pop()
+        elif n <= (1.0 - self.COMPACT_AT) * alive.size:
+            self._parts[-1] = {k: v[alive] for k, v in self._parts[-1].items()}
+            self._alive[-1] = np.ones(n, dtype=bool)
 
     def parts_of(self, omega: np.ndarray) -> list[tuple[np.ndarray, dict[str, np.ndarray]]]:
-        """The kept data as (positions in ``omega``, the part's data of those nodes), one per part.
+        """The kept data, part by part, with each kept node's position in the final rule.
+
+        Nodes of equal omega (two panels sharing an end point's node) are matched in order; the
+        prepared data of a node depend on its omega only. Each part is replaced by its kept
+        nodes' copy as it goes (the original freed at once), and the cache is left empty.
+
+        Parameters
+        ----------
+        omega : ndarray
+            (K,) the final rule's nodes [rad/s].
+
+        Returns
+        -------
+        list of (ndarray, dict)
+            Per part: the positions in ``omega`` of its kept nodes (each position in exactly one
+            part, once), and its data of those nodes.
 
         Raises
         ------
         SolverInvariantError
-            The kept nodes are not exactly ``omega`` (a solver defect).
+            The kept nodes are not exactly ``omega`` (as a multiset): a solver defect.
         """
-        order = np.argsort(omega, kind="stable")
-        out = []
-        count = 0
-        for part, alive in zip(self._parts, self._alive, strict=True):
-            sub = part if alive.all() else {k: v[alive] for k, v in part.items()}
-            at = np.searchsorted(omega, sub["omega"], sorter=order)
-            pos = order[np.minimum(at, omega.size - 1)]
-            if not np.array_equal(omega[pos], sub["omega"]):
-                raise SolverInvariantError("a kept quadrature node is not in the final rule")
-            out.append((pos, sub))
-            count += pos.size
-        if count != omega.size:  # pragma: no cover - internal invariant
-            raise SolverInvariantError("quadrature nodes missing from the kernel cache")
-        return out
+        subs: list[dict[str, np.ndarray]] = []
+        while self._parts:
+            part, alive = self._parts.pop(0), self._alive.pop(0)
+            subs.append(part if alive.all() else {k: v[alive] for k, v in part.items()})
+            del part
+        kept = np.concatenate([sub["omega"] for sub in subs]) if subs else np.zeros(0)
+        if kept.size != omega.size:
+            raise SolverInvariantError(f"the kernel cache holds {kept.size} quadrature nodes, the final rule "
+                                       f"{omega.size}")
+        by_value_kept = np.argsort(kept, kind="stable")
+        by_value_final = np.argsort(omega, kind="stable")
+        if not np.array_equal(kept[by_value_kept], omega[by_value_final]):
+            raise SolverInvariantError("a kept quadrature node is not in the final rule")
+        position = np.empty(kept.size, dtype=np.int64)
+        position[by_value_kept] = by_value_final
+        bounds = np.cumsum([0] + [sub["omega"].size for sub in subs])
+        return [(position[lo:hi], sub) for lo, hi, sub in zip(bounds[:-1], bounds[1:], subs, strict=True)]
 
     def clear(self) -> None:
         """Forget every part."""
         self._parts.clear()
         self._alive.clear()
+
+
+def _theta_integral(kern: Kernel, parts: list[tuple[np.ndarray, dict[str, np.ndarray]]],
+                    weight: np.ndarray) -> np.ndarray:
+    """sum_k w_k Theta(omega_k) [m/N * rad/s] over the final rule's nodes, part by part (the
+    integral is linear in the nodes; :meth:`Kernel.integral` per part)."""
+    A = np.zeros((kern.M, kern.M), dtype=complex)
+    for pos, prep in parts:
+        A += kern.integral(prep, weight[pos])
+    return A
+
+
+def _reference_class_integral(parts: list[tuple[np.ndarray, dict[str, np.ndarray]]], weight: np.ndarray,
+                              b0: int) -> np.ndarray:
+    """sum_k w_k Theta_u,k over residue class 0 (b0, b0) [m/N * rad/s]: the uniform track of the
+    reference support, -w g D y_a y_c off the diagonal and w diag on it, part by part."""
+    off = np.zeros((b0, b0), dtype=complex)
+    on = np.zeros(b0, dtype=complex)
+    for pos, prep in parts:
+        y0, d0, gD0 = reference_class(prep, b0)
+        w0 = weight[pos]
+        off -= np.einsum("k,ka,kb->ab", w0 * gD0, y0, y0)
+        on += w0 @ d0
+    off[np.diag_indices(b0)] = on
+    return off
 
 
 @dataclass(frozen=True)
@@ -319,10 +376,7 @@ def solve_pass(
     _, q1, ok1 = quad.adaptive(f_probe, panels, fmap, rtol, per_component=False, max_panels=max_panels,
                                discard=cache.discard)
     parts = cache.parts_of(q1.omega)  # the final rule's data, part by part (no gathered copy)
-    cache.clear()
-    A = np.zeros((M, M), dtype=complex)
-    for pos, prep in parts:
-        A += kern.integral(prep, q1.weight[pos])
+    A = _theta_integral(kern, parts, q1.weight)
     # Theta(-omega) = P conj(Theta(omega)) P, P flips m -> -m  (real-signal symmetry)
     theta0 = (A + np.conj(A[::-1, ::-1])) / (2.0 * np.pi)
     del A
@@ -334,12 +388,7 @@ def solve_pass(
         lay = kern.lay
         b0 = int(lay.mask[0].sum())
         pos0 = lay.members[0][:b0]  # harmonics n = 0 mod N, ascending
-        A0 = np.zeros((b0, b0), dtype=complex)
-        for pos, prep in parts:
-            y0, d0, gD0 = reference_class(prep, b0)
-            w0 = q1.weight[pos]
-            A0 -= np.einsum("k,ka,kb->ab", w0 * gD0, y0, y0)
-            A0[np.diag_indices(b0)] += w0 @ d0 + np.einsum("k,ka,ka->a", w0 * gD0, y0, y0)
+        A0 = _reference_class_integral(parts, q1.weight, b0)
         theta_u = (A0 + np.conj(A0[::-1, ::-1])) / (2.0 * np.pi)
         F_u = contact_force(theta_u, n[pos0], wheel, speed, Omega)
         ref = kern.ref_arrays
@@ -360,11 +409,12 @@ def solve_pass(
         if parts and np.array_equal(om, q1.omega):  # the first round: theta(0)'s nodes, part by part
             wb = np.empty((om.size, N), dtype=complex)
             wb_u = np.empty(om.size, dtype=complex) if uni else None
-            for pos, prep in parts:
+            while parts:  # each part freed once used: no later round is at these nodes
+                pos, prep = parts.pop()
                 wb[pos], u = rail_at(prep)
                 if wb_u is not None:
                     wb_u[pos] = u
-            parts.clear()  # no later round is at these nodes
+                del prep
         else:
             wb, wb_u = rail_at(kern.prepare(om, om / speed, for_integral=False))
         spectra.append({"omega": om, "wb": wb})

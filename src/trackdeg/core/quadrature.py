@@ -140,7 +140,8 @@ def adaptive(
         measured against that floor); otherwise the 2-norm of the error vector against the
         2-norm of the integral.
     discard : callable, optional
-        Called after each round with the nodes [rad/s] of the panels split in it, which the
+        Called after each round that splits panels with a boolean mask over the nodes of that
+        round's integrand call (in its order): True for the nodes of the panels split, which the
         final rule will not hold (a caller that keeps per-node data drops theirs).
 
     Returns
@@ -189,7 +190,7 @@ def adaptive(
         done_sum = done_sum + ik[~split].sum(axis=0)
         done_panels.append(active[~split])
         if discard is not None:
-            discard(om[split].ravel())
+            discard(np.repeat(split, om.shape[1]))
         s = active[split]
         mid = 0.5 * (s[:, 0] + s[:, 1])
         active = np.concatenate([np.stack([s[:, 0], mid], 1), np.stack([mid, s[:, 1]], 1)])

@@ -222,9 +222,10 @@ class StructuredKernel(Kernel):
     #: independent of r) wins: crossover at r = 12 for N = 33 and 12-16 for N = 60 on the
     #: development machine (``benchmarks/bench_kernel.py``).
     LOW_RANK_MAX = 11
-    #: Largest temporary of :meth:`integral`'s Woodbury part [complex words]: the nodes are
-    #: taken in chunks so that one pass's memory does not grow with its node count times M r
-    #: (4 Mi words = 64 MiB; a chunk of an M = 1,300 pass still has ~1,600 columns for the BLAS product).
+    #: About the largest working set of :meth:`integral`'s Woodbury part [complex words]: the
+    #: nodes are taken in chunks so that one pass's memory does not grow with its node count
+    #: times M r (4 Mi words = 64 MiB over the ~4 arrays of one chunk; a chunk of an M = 1,300,
+    #: r = 6 pass still has ~800 columns for the BLAS product).
     INTEGRAL_CHUNK_WORDS = 2**22
 
     def class_core(self, prep: dict[str, np.ndarray]) -> np.ndarray:
@@ -259,7 +260,7 @@ class StructuredKernel(Kernel):
             # (over chunks of nodes, so that the core's transposed copy stays within
             # INTEGRAL_CHUNK_WORDS)
             full = np.zeros((N, b, N * b), dtype=complex)
-            step = max(1, self.INTEGRAL_CHUNK_WORDS // (2 * N * N + N * b))
+            step = max(1, self.INTEGRAL_CHUNK_WORDS // (4 * N * N + 2 * N * b))  # core, its DFTs, copy
             keys = ("Zhat",) if "Zhat" in prep else ("Z", "PZ")
             for s in range(0, K, step):
                 sl = slice(s, min(K, s + step))
@@ -282,7 +283,7 @@ class StructuredKernel(Kernel):
         if r:
             # few: sum_k w_k (U_k Z_k)(V_k) as (M x k r)(k r x M) products (BLAS-bound), over
             # chunks of k nodes whose two factors stay within INTEGRAL_CHUNK_WORDS
-            step = max(1, self.INTEGRAL_CHUNK_WORDS // (2 * self.M * r))
+            step = max(1, self.INTEGRAL_CHUNK_WORDS // (4 * self.M * r))  # pz, its product, L, R
             conj_phi = self.phi.conj().T[None, :, :]  # (1, r, M)
             for s in range(0, K, step):
                 sl = slice(s, min(K, s + step))
