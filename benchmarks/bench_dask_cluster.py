@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import resource
 import shutil
 import subprocess
@@ -30,17 +29,9 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))
 
-from processes import Processes, free_port, wait_for  # noqa: E402
+from processes import Processes, free_port, process_environment, wait_for  # noqa: E402
 
 BIN = Path(sys.executable).parent
-
-
-def environment(tmp: Path) -> dict[str, str]:
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("PREFECT_", "TRACKDEG_", "DASK_"))}
-    env.update({"PREFECT_SERVER_ANALYTICS_ENABLED": "false", "DO_NOT_TRACK": "1", "RERUN_ANALYTICS": "0",
-                "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
-                "PREFECT_HOME": str(tmp / "prefect-home")})
-    return env
 
 
 def run_on_cluster(workers: int, files: tuple[Path, Path], tmp: Path, env: dict[str, str]) -> dict[str, object]:
@@ -91,7 +82,7 @@ def main() -> None:
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as name:
         tmp = Path(name)
-        env = environment(tmp)
+        env = process_environment(tmp / "prefect-home")
         net = tmp / "net"
         subprocess.run([str(BIN / "trackdeg"), "synth", str(net), "--km", str(args.km), "--seed", "2026",
                         "--format", "parquet"], env=env, check=True, capture_output=True)

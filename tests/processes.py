@@ -5,6 +5,7 @@ descendant (SIGTERM, then SIGKILL), newest first, pass or fail."""
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import socket
 import subprocess
@@ -15,6 +16,17 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+
+
+def process_environment(prefect_home: Path) -> dict[str, str]:
+    """This process's environment for a started process: no ``PREFECT_*``, ``TRACKDEG_*`` or
+    ``DASK_*`` settings of the caller, telemetry off, one BLAS thread, unbuffered output and its
+    own ``PREFECT_HOME``."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PREFECT_", "TRACKDEG_", "DASK_"))}
+    env.update({"PREFECT_SERVER_ANALYTICS_ENABLED": "false", "DO_NOT_TRACK": "1", "RERUN_ANALYTICS": "0",
+                "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+                "PYTHONUNBUFFERED": "1", "PREFECT_HOME": str(prefect_home)})
+    return env
 
 
 def free_port() -> int:

@@ -31,7 +31,7 @@ from typing import Any
 
 import pytest
 
-from processes import Processes, free_port, wait_for
+from processes import Processes, free_port, process_environment, wait_for
 from trackdeg.testing.synthetic import write_network
 
 #: Tests that start a Dask scheduler and worker processes (the ``distributed`` CLI).
@@ -46,11 +46,7 @@ RUN_TIMEOUT_S = 600
 
 
 def base_env(tmp: Path) -> dict[str, str]:
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("PREFECT_", "TRACKDEG_", "DASK_"))}
-    env.update({"PREFECT_SERVER_ANALYTICS_ENABLED": "false", "DO_NOT_TRACK": "1", "RERUN_ANALYTICS": "0",
-                "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1",
-                "PREFECT_HOME": str(tmp / "prefect-home")})
-    return env
+    return process_environment(tmp / "prefect-home")
 
 
 def can_hide(folder: Path) -> bool:

@@ -40,7 +40,7 @@ from typing import Any
 import pytest
 
 import processes
-from processes import Processes, Started, free_port
+from processes import Processes, Started, free_port, process_environment
 
 #: The end-to-end tests: they start the whole service (and need PostgreSQL).
 service = pytest.mark.service
@@ -233,11 +233,7 @@ class Topology:
 
 
 def base_env(tmp: Path) -> dict[str, str]:
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("PREFECT_", "TRACKDEG_"))}
-    env.update({"PREFECT_SERVER_ANALYTICS_ENABLED": "false", "DO_NOT_TRACK": "1", "RERUN_ANALYTICS": "0",
-                "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "PREFECT_HOME": str(tmp / "home-client"),
-                "PYTHONUNBUFFERED": "1"})
-    return env
+    return process_environment(tmp / "home-client")
 
 
 @pytest.fixture(scope="module")
