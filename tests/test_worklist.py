@@ -188,6 +188,45 @@ def test_profile_campaign_columns(tmp_path: Path) -> None:
     assert rows == {(6, "measured_on"), (8, "measured_on"), (10, "latitude_deg")}
 
 
+@pytest.mark.parametrize("fmt", ["csv", "parquet"])
+def test_campaign_columns_read_in_chunks_give_what_one_read_gives(tmp_path: Path, fmt: str) -> None:
+    """The optional columns are read a few rows at a time: the same date and coordinates as one
+    read, and each problem still located at its row across chunk boundaries."""
+    import numpy as np
+    import pandas as pd
+
+    c = campaigns()
+    lines = c.profile_b.read_text().splitlines()
+    dated = [lines[0] + ",measured_on"] + [f"{line},2026-09-01" for line in lines[1:]]
+    path = tmp_path / "dated.csv"
+    path.write_text("\n".join(dated) + "\n")
+    if fmt == "parquet":
+        frame = pd.read_csv(path, dtype={"line_id": str, "track": str, "measured_on": str})
+        path = tmp_path / "dated.parquet"
+        frame.to_parquet(path, index=False)
+    whole, parts = read_profile_extras(path), read_profile_extras(path, chunk_rows=3)
+    assert parts.measured_on == whole.measured_on
+    assert set(parts.coordinates) == set(whole.coordinates)
+    assert len(whole.coordinates) == 4
+    for key, coords in whole.coordinates.items():
+        np.testing.assert_array_equal(parts.coordinates[key].sleeper, coords.sleeper)
+        np.testing.assert_array_equal(parts.coordinates[key].longitude_deg, coords.longitude_deg)
+        np.testing.assert_array_equal(parts.coordinates[key].latitude_deg, coords.latitude_deg)
+    if fmt == "csv":
+        broken = list(dated)
+        broken[5] = broken[5].replace("2026-09-01", "2026-09-02")  # rows 6 and 8: the 2nd and 3rd chunk
+        broken[7] = broken[7].replace("2026-09-01", "2026-02-30")
+        bad = tmp_path / "bad.csv"
+        bad.write_text("\n".join(broken) + "\n")
+        problems = []
+        for chunk_rows in (3, 100_000):
+            with pytest.raises(InputError) as info:
+                read_profile_extras(bad, chunk_rows=chunk_rows)
+            problems.append({(p.row, p.column, p.message) for p in info.value.problems})
+        assert problems[0] == problems[1]
+        assert {(row, column) for row, column, _ in problems[0]} == {(6, "measured_on"), (8, "measured_on")}
+
+
 def test_run_refuses_a_bad_campaign_date(tmp_path: Path) -> None:
     c = campaigns()
     db = tmp_path / "x.db"

@@ -3,14 +3,17 @@
 the main reader (:mod:`trackdeg.io.readers`) has validated the file against the schema
 (their types and bounds are in ``schemas/v1/profile.schema.json``).
 
-The rules beyond one value (each problem located by file, row and column, all raised at once
-as :class:`~trackdeg.errors.InputError`): a row gives both coordinates or neither; a
-``measured_on`` is a calendar date (``2026-02-30`` is not); the file holds one measurement date
+The file is read :data:`CHUNK_ROWS` rows at a time (Parquet batches, CSV chunks); what is kept
+is the date and each track's coordinates. The rules beyond one value (each problem located by
+file, row and column, all raised at once as :class:`~trackdeg.errors.InputError`): a row gives
+both coordinates or neither; a ``measured_on`` is a calendar date (``2026-02-30`` is not); the
+file holds one measurement date
 (the run's campaign; several dates are several runs).
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from datetime import date
 from pathlib import Path
@@ -81,9 +84,47 @@ def _columns(path: Path, parquet: bool) -> list[str]:
     return [str(c).strip() for c in pd.read_csv(path, nrows=0, encoding="utf-8-sig").columns]
 
 
-def read_profile_extras(path: str | Path) -> ProfileExtras:
+#: Rows read at a time (as the main reader's ``DEFAULT_CHUNK_ROWS``): the columns of a national
+#: profile are never all in memory at once, only the coordinates kept (24 bytes per sleeper).
+CHUNK_ROWS = 500_000
+#: Rows named for a coordinate given without its partner (the rest counted by the message) [-].
+MAX_PAIR_ERRORS = 50
+
+
+def _frames(path: Path, parquet: bool, wanted: list[str], chunk_rows: int) -> Iterator[pd.DataFrame]:
+    """The columns ``wanted`` of the file, ``chunk_rows`` rows at a time (Parquet row-group
+    batches; CSV chunks), keys as strings."""
+    if parquet:
+        import pyarrow.parquet as pq
+
+        for batch in pq.ParquetFile(path).iter_batches(batch_size=chunk_rows, columns=wanted):
+            frame = batch.to_pandas()
+            frame["line_id"] = frame["line_id"].astype(str)
+            frame["track"] = frame["track"].astype(str)
+            yield frame
+        return
+    with pd.read_csv(path, encoding="utf-8-sig", skipinitialspace=True, skip_blank_lines=False, index_col=False,
+                     dtype={"line_id": "string", "track": "string", "measured_on": "string"},
+                     usecols=lambda c: str(c).strip() in wanted, chunksize=chunk_rows) as chunks:
+        for frame in chunks:
+            frame.columns = [str(c).strip() for c in frame.columns]
+            yield frame
+
+
+@dataclass
+class _Campaign:
+    """What the chunks have given so far: the date and its first row, the coordinates per track."""
+
+    measured_on: date | None = None
+    measured_row: int = 0
+    pair_errors: int = 0
+    coordinates: dict[tuple[str, str], list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = field(default_factory=dict)
+
+
+def read_profile_extras(path: str | Path, *, chunk_rows: int = CHUNK_ROWS) -> ProfileExtras:
     """The measurement date and coordinates of a profile file already validated by the main
-    reader. Raises :class:`~trackdeg.errors.InputError` for the rules of the module docstring."""
+    reader, read ``chunk_rows`` rows at a time. Raises :class:`~trackdeg.errors.InputError`
+    for the rules of the module docstring (every problem of the file at once)."""
     path = Path(path)
     with path.open("rb") as f:
         parquet = is_parquet(path, f.read(4))
@@ -91,35 +132,44 @@ def read_profile_extras(path: str | Path) -> ProfileExtras:
     present = [c for c in EXTRA_COLUMNS if c in columns]
     if not present:
         return ProfileExtras(path.name)
-    wanted = [*KEY_COLUMNS, *present]
+    log = ProblemLog(str(path))
+    with_coordinates = bool({"longitude_deg", "latitude_deg"} & set(present))
+    if with_coordinates:
+        for name, other in (("longitude_deg", "latitude_deg"), ("latitude_deg", "longitude_deg")):
+            if name not in present:
+                log.add_error(None, name, f"the file has {other} but no {name} column: give both (WGS 84 degrees)")
+                with_coordinates = False
+    wanted = [c for c in (*KEY_COLUMNS, *present) if c in columns]
     lines = None
-    if parquet:
-        import pyarrow.parquet as pq
-
-        frame = pq.read_table(path, columns=[c for c in wanted if c in columns]).to_pandas()
-        frame["line_id"] = frame["line_id"].astype(str)
-        frame["track"] = frame["track"].astype(str)
-    else:
+    if not parquet:
         with path.open("rb") as f:
             lines = record_lines(f)
-        frame = pd.read_csv(path, encoding="utf-8-sig", skipinitialspace=True, skip_blank_lines=False,
-                            index_col=False, dtype={"line_id": "string", "track": "string", "measured_on": "string"},
-                            usecols=lambda c: str(c).strip() in wanted)
-        frame.columns = [str(c).strip() for c in frame.columns]
-    rows = file_rows(lines, np.arange(len(frame), dtype=np.int64))
-    keep = ~frame[list(KEY_COLUMNS)].isna().all(axis=1).to_numpy()  # blank lines
-    frame, rows = frame[keep].reset_index(drop=True), rows[keep]
-    log = ProblemLog(str(path))
-    measured = _measured_on(frame, rows, log) if "measured_on" in frame else None
-    coordinates = _coordinates(frame, rows, log) if {"longitude_deg", "latitude_deg"} & set(frame) else {}
+    state = _Campaign()
+    start = 0
+    for frame in _frames(path, parquet, wanted, chunk_rows):
+        rows = file_rows(lines, np.arange(start, start + len(frame), dtype=np.int64))
+        start += len(frame)
+        keep = ~frame[list(KEY_COLUMNS)].isna().all(axis=1).to_numpy()  # blank lines
+        frame, rows = frame[keep].reset_index(drop=True), rows[keep]
+        if "measured_on" in frame:
+            _measured_on(frame, rows, log, state)
+        if with_coordinates:
+            _coordinates(frame, rows, log, state)
+    if state.pair_errors > MAX_PAIR_ERRORS:
+        log.add_error(None, "latitude_deg", f"{state.pair_errors - MAX_PAIR_ERRORS} more sleepers with one "
+                      "coordinate only (WGS 84 degrees)")
     if not log.ok:
         raise InputError.from_logs(log)
-    return ProfileExtras(path.name, measured, coordinates)
+    coordinates = {}
+    for key, pieces in state.coordinates.items():
+        sleeper = np.concatenate([p[0] for p in pieces])
+        order = np.argsort(sleeper, kind="stable")
+        coordinates[key] = TrackCoordinates(sleeper[order], np.concatenate([p[1] for p in pieces])[order],
+                                            np.concatenate([p[2] for p in pieces])[order])
+    return ProfileExtras(path.name, state.measured_on, coordinates)
 
 
-def _measured_on(frame: pd.DataFrame, rows: np.ndarray, log: ProblemLog) -> date | None:
-    found: date | None = None
-    found_row = 0
+def _measured_on(frame: pd.DataFrame, rows: np.ndarray, log: ProblemLog, state: _Campaign) -> None:
     for value, row in zip(frame["measured_on"], rows, strict=True):
         if value is None or (not isinstance(value, str) and pd.isna(value)) or str(value).strip() == "":
             continue
@@ -129,33 +179,27 @@ def _measured_on(frame: pd.DataFrame, rows: np.ndarray, log: ProblemLog) -> date
         except ValueError:
             log.add_error(int(row), "measured_on", f"{text!r} is no calendar date (YYYY-MM-DD)")
             continue
-        if found is None:
-            found, found_row = day, int(row)
-        elif day != found:
-            log.add_error(int(row), "measured_on", f"{day.isoformat()} differs from {found.isoformat()} (row "
-                          f"{found_row}): a profile file holds one campaign; split it into one file per date")
-    return found
+        if state.measured_on is None:
+            state.measured_on, state.measured_row = day, int(row)
+        elif day != state.measured_on:
+            log.add_error(int(row), "measured_on", f"{day.isoformat()} differs from {state.measured_on.isoformat()} "
+                          f"(row {state.measured_row}): a profile file holds one campaign; split it into one file "
+                          "per date")
 
 
-def _coordinates(frame: pd.DataFrame, rows: np.ndarray, log: ProblemLog) -> dict[tuple[str, str], TrackCoordinates]:
-    for name in ("longitude_deg", "latitude_deg"):
-        if name not in frame:
-            log.add_error(None, name, f"the file has {'latitude_deg' if name == 'longitude_deg' else 'longitude_deg'} "
-                          f"but no {name} column: give both (WGS 84 degrees)")
-            return {}
+def _coordinates(frame: pd.DataFrame, rows: np.ndarray, log: ProblemLog, state: _Campaign) -> None:
     lon = pd.to_numeric(frame["longitude_deg"], errors="coerce").to_numpy(dtype=float)
     lat = pd.to_numeric(frame["latitude_deg"], errors="coerce").to_numpy(dtype=float)
     has_lon, has_lat = np.isfinite(lon), np.isfinite(lat)
-    for i in np.flatnonzero(has_lon != has_lat)[:50]:
-        missing = "latitude_deg" if has_lon[i] else "longitude_deg"
-        log.add_error(int(rows[i]), missing, "a sleeper with one coordinate needs the other too (WGS 84 degrees)")
+    for i in np.flatnonzero(has_lon != has_lat):
+        state.pair_errors += 1
+        if state.pair_errors <= MAX_PAIR_ERRORS:
+            missing = "latitude_deg" if has_lon[i] else "longitude_deg"
+            log.add_error(int(rows[i]), missing, "a sleeper with one coordinate needs the other too (WGS 84 degrees)")
     both = has_lon & has_lat
-    out: dict[tuple[str, str], TrackCoordinates] = {}
     data = pd.DataFrame({"line_id": frame["line_id"].astype(str), "track": frame["track"].astype(str),
                          "sleeper": pd.to_numeric(frame["sleeper"], errors="coerce"), "lon": lon, "lat": lat})[both]
     for (line_id, track), group in data.groupby(["line_id", "track"], sort=False):
-        group = group.sort_values("sleeper")
-        out[(str(line_id), str(track))] = TrackCoordinates(group["sleeper"].to_numpy(dtype=np.int64),
-                                                           group["lon"].to_numpy(dtype=float),
-                                                           group["lat"].to_numpy(dtype=float))
-    return out
+        state.coordinates.setdefault((str(line_id), str(track)), []).append(
+            (group["sleeper"].to_numpy(dtype=np.int64), group["lon"].to_numpy(dtype=float),
+             group["lat"].to_numpy(dtype=float)))
