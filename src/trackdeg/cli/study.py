@@ -109,6 +109,7 @@ def design(
     from trackdeg.errors import ParameterError
     from trackdeg.studies import design as run_design
     from trackdeg.studies import plot_design
+    from trackdeg.studies.cases import count_not_converged
 
     if not speed > 0:
         raise fail(f"--speed: must be > 0 km/h, got {speed}")
@@ -130,7 +131,7 @@ def design(
         out.mkdir(parents=True, exist_ok=True)
         result.curve.to_csv(out / "design.csv", index=False)
         plot_design(result, out / "design.png")
-    flagged = int((~result.curve["converged"].astype(bool)).sum())
+    flagged = count_not_converged(result.curve)
     note = (f"note: {flagged} of {len(result.curve)} points not converged (error estimate above 0.5 %; "
             f"column converged, error_estimate); a higher --max-harmonics may converge them") if flagged else ""
     if as_json:

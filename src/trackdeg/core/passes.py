@@ -201,11 +201,6 @@ class NodeCache:
         bounds = np.cumsum([0] + [sub["omega"].size for sub in subs])
         return [(position[lo:hi], sub) for lo, hi, sub in zip(bounds[:-1], bounds[1:], subs, strict=True)]
 
-    def clear(self) -> None:
-        """Forget every part."""
-        self._parts.clear()
-        self._alive.clear()
-
 
 def _theta_integral(kern: Kernel, parts: list[tuple[np.ndarray, dict[str, np.ndarray]]],
                     weight: np.ndarray) -> np.ndarray:

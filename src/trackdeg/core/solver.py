@@ -62,7 +62,8 @@ from trackdeg.errors import ConvergenceWarning, ParameterError
 from trackdeg.units import KMH_PER_M_PER_S
 
 __all__ = ["PANEL_RATIO", "PANEL_STEP", "TRUNCATION_SAFETY", "choose_harmonics",
-           "clear_caches", "make_kernel", "solve", "truncation_error", "uniform_energy", "uniform_settings"]
+           "clear_caches", "make_kernel", "next_start_harmonics", "solve", "truncation_error", "uniform_energy",
+           "uniform_settings"]
 
 
 def _check_speed(track: Track, speed: float) -> None:
@@ -432,6 +433,14 @@ def _result(track: Track, speed: float, settings: SolverSettings, p: Pass, parts
         contact_force=force, static_deflection=static_deflection, history_time=th, rail_displacement=rail_h,
         sleeper_displacement=sleeper_h, converged=parts.converged, error_estimate=parts.total, settings=info,
     )
+
+
+def next_start_harmonics(nh: int) -> int:
+    """The ``start_harmonics`` of the next solve of a family (the speeds of a sweep, the pad
+    stiffnesses of a design curve) after a solve that took ``nh`` sleeper harmonics: one below
+    it, at least 1 [-]. The required nh changes slowly along a family; starting one below lets
+    it fall as well as rise, and every solve is checked as a single one is."""
+    return max(1, int(nh) - 1)
 
 
 def choose_harmonics(track: Track, wheel: Wheel, speed: float, settings: SolverSettings | None = None, *,

@@ -27,6 +27,7 @@ from trackdeg.core.params import (
     Wheel,
     hotspot_track,
 )
+from trackdeg.core.solver import next_start_harmonics
 from trackdeg.errors import CaseFileError, ParameterError
 from trackdeg.network.types import DEFAULT_RAIL_PROFILE
 from trackdeg.units import KMH_PER_M_PER_S, N_PER_KN, N_PER_M_PER_MN_PER_M, NS_PER_M_PER_KNS_PER_M
@@ -169,7 +170,7 @@ def sweep_case(case: Case, speeds: Sequence[float]) -> list[Result]:
         r = solve_case_at(case, v, start_harmonics=start)
         out.append(r)
         if case.settings.harmonics is None:
-            start = max(1, int(r.settings["sleeper_harmonics"]) - 1)
+            start = next_start_harmonics(r.settings["sleeper_harmonics"])
     return out
 
 

@@ -24,6 +24,7 @@ import numpy as np
 
 from trackdeg.core import Result, SolverSettings, solve
 from trackdeg.core.params import Track, Wheel
+from trackdeg.core.solver import next_start_harmonics
 from trackdeg.errors import ParameterError
 from trackdeg.io.case import Case
 from trackdeg.io.case import sweep_case as _serial_case_sweep
@@ -90,7 +91,7 @@ class SweepChunk:
             r = solve(self.track, self.wheel, v, self.settings, start_harmonics=start)
             out.append(r)
             if self.settings.harmonics is None:
-                start = max(1, int(r.settings["sleeper_harmonics"]) - 1)
+                start = next_start_harmonics(r.settings["sleeper_harmonics"])
         return out
 
 

@@ -62,7 +62,7 @@ from trackdeg.core.params import (
     hotspot_track,
 )
 from trackdeg.core.solution import SolverSettings
-from trackdeg.core.solver import solve
+from trackdeg.core.solver import next_start_harmonics, solve
 from trackdeg.errors import ConvergenceWarning, ParameterError
 from trackdeg.pipeline.executors import parallel_map
 from trackdeg.units import N_PER_M_PER_MN_PER_M, kmh_to_m_per_s
@@ -383,7 +383,7 @@ def solve_chain(cases: Sequence[Case]) -> list[dict[str, Any]]:
     for case in cases:
         row = solve_case(case, start)
         rows.append(row)
-        start = max(1, int(row["sleeper_harmonics"]) - 1)
+        start = next_start_harmonics(row["sleeper_harmonics"])
     return rows
 
 
@@ -440,10 +440,16 @@ def run_cases(
     return pd.DataFrame(rows)
 
 
+def count_not_converged(frame: pd.DataFrame) -> int:
+    """How many rows of ``frame`` (with a ``converged`` column) are flagged not converged [-]."""
+    return int((~frame["converged"].astype(bool)).sum())
+
+
 def not_converged(tables: Tables) -> dict[str, int]:
-    """Per table of a study with a ``converged`` column: how many rows are flagged not converged [-]."""
-    return {name: int((~df["converged"].astype(bool)).sum()) for name, df in tables.items()
-            if "converged" in df.columns and (~df["converged"].astype(bool)).any()}
+    """Per table of a study with a ``converged`` column and a flagged row: how many rows are
+    flagged not converged [-]."""
+    counts = {name: count_not_converged(df) for name, df in tables.items() if "converged" in df.columns}
+    return {name: n for name, n in counts.items() if n}
 
 
 def speed_cases(speeds: Iterable[float], **kwargs: Any) -> list[Case]:

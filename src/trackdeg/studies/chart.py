@@ -26,6 +26,7 @@ from trackdeg.studies.cases import (
     Case,
     Resolution,
     Tables,
+    count_not_converged,
     resolution,
     run_cases,
     support_with_ballast,
@@ -183,7 +184,7 @@ class DesignResult:
             "pad_stiffness_opt_rms_MN_per_m": self.kp_opt_rms_MN,
             "rms_min_J": self.rms_min_J,
             "converged": self.converged,
-            "not_converged_points": int((~self.curve["converged"].astype(bool)).sum()),
+            "not_converged_points": count_not_converged(self.curve),
             "curve": self.curve[["kp_MN", "mdd_J", "rms_J", "mdd_offset", "converged", "error_estimate",
                                  "sleeper_harmonics"]].to_dict(orient="list"),
         }

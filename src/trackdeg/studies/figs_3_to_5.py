@@ -36,6 +36,7 @@ from trackdeg.studies.cases import (
     Case,
     Resolution,
     Tables,
+    count_not_converged,
     resolution,
     run_cases,
     speed_cases,
@@ -239,7 +240,7 @@ def key_damping(t: Tables) -> dict[str, Any]:
         peaks[f"x{f:g}"] = {"peak_kmh": v, "peak_mdd_J": val, "relative_prominence": prom,
                             "highest_peak_kmh": main_v, "highest_peak_mdd_J": main_val,
                             "mean_mdd_J": float(s["mdd_J"].mean()),
-                            "not_converged_rows": int((~s["converged"].astype(bool)).sum())}
+                            "not_converged_rows": count_not_converged(s)}
     m = t["measures"]
     u = t["uniform"]
     kb_top = float(u["kb_MN"].max())

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from trackdeg.studies.cases import N1, N3, Resolution, Tables, not_converged, resolution
+from trackdeg.studies.cases import N1, N3, Resolution, Tables, count_not_converged, not_converged, resolution
 from trackdeg.studies.registry import study
 
 
@@ -42,7 +42,7 @@ def convergence_summary(tables: Tables) -> dict[str, Any]:
     for tname, df in tables.items():
         if "converged" not in df.columns or tname == "energy":
             continue
-        entry: dict[str, Any] = {"rows": len(df), "not_converged": int((~df["converged"].astype(bool)).sum())}
+        entry: dict[str, Any] = {"rows": len(df), "not_converged": count_not_converged(df)}
         if "error_estimate" in df.columns:
             entry["max_error_estimate"] = float(df["error_estimate"].max())
         if "sleeper_harmonics" in df.columns:
