@@ -28,11 +28,12 @@ from trackdeg.core.dynamics import sleeper_transfer
 from trackdeg.core.kernels import DenseKernel, Kernel, Method, harmonic_count, select_prepared
 from trackdeg.core.params import Track, Wheel
 from trackdeg.core.solution import SolverSettings
-from trackdeg.core.structured_kernel import StructuredKernel, apply_reference_class, reference_class
+from trackdeg.core.structured_kernel import StructuredKernel, ThetaIntegral, apply_reference_class, reference_class
 from trackdeg.errors import ParameterError, SolverInvariantError
 
-__all__ = ["PANEL_RATIO", "PANEL_STEP", "NodeCache", "Pass", "contact_force", "cutoff_frequency", "initial_panels",
-           "make_kernel", "sleeper_harmonics_of", "solve_pass"]
+__all__ = ["ITERATIVE_MIN_HARMONICS", "ITERATIVE_MIN_WORK", "PANEL_RATIO", "PANEL_STEP", "NodeCache", "Pass",
+           "contact_force", "contact_force_iterative", "cutoff_frequency", "initial_panels", "make_kernel",
+           "sleeper_harmonics_of", "solve_pass", "solves_iteratively"]
 
 
 def make_kernel(track: Track, nt: int, speed: float | None, method: Method) -> Kernel:
@@ -237,8 +238,10 @@ class Pass:
         (N,) E_i [J] (Eq. 42).
     F : ndarray
         (M,) contact-force harmonics F_m [N] (Eq. 8), m = -Nt..Nt.
-    theta0 : ndarray
-        (M, M) theta(0) [m/N] (Eq. 33).
+    theta0 : ndarray or None
+        (M, M) theta(0) [m/N] (Eq. 33) where it was formed; None where the contact force was
+        solved iteratively (:func:`contact_force_iterative`, the structured method from
+        :data:`ITERATIVE_MIN_HARMONICS` harmonics), which never forms it.
     quad_theta, quad_energy : Quadrature
         The final rules of the theta(0) and the energy integrals.
     quad_error : float
@@ -251,11 +254,14 @@ class Pass:
         (K, N) w_b(x_i, omega) at the energy rule's nodes, without exp(-j omega x_i / v) [m s].
     uniform_energy : float or None
         E of the reference support's uniform track on the same nodes [J], if computed.
+    static_deflection : float
+        The mean rail deflection under the wheel, Re(-(theta(0) F)_0 / v) [m] (positive
+        downward).
     """
 
     energy: np.ndarray
     F: np.ndarray
-    theta0: np.ndarray
+    theta0: np.ndarray | None
     quad_theta: quad.Quadrature
     quad_energy: quad.Quadrature
     quad_error: float
@@ -263,6 +269,7 @@ class Pass:
     nt: int
     rail_spectrum: np.ndarray
     uniform_energy: float | None
+    static_deflection: float
 
     @property
     def sleeper_harmonics(self) -> int:
@@ -302,6 +309,152 @@ def contact_force(theta0: np.ndarray, n: np.ndarray, wheel: Wheel, speed: float,
     F[nz] = np.linalg.solve(H, (Q / speed) * theta0[nz, zero])
     F[~nz] = -Q
     return F
+
+
+#: Structured passes with a low-rank Woodbury part (1 <= r <= ``LOW_RANK_MAX`` differing
+#: supports) and at least this many rail harmonics M = 2 Nt + 1 [-], and M r >=
+#: :data:`ITERATIVE_MIN_WORK`, solve the contact force iteratively
+#: (:func:`contact_force_iterative`) instead of forming theta(0) (O(K M^2 r) work, BLAS-3) and
+#: factorising H (O(M^3)). The iterations are memory-bound (O(K M) per iteration, 17-90 of
+#: them, more with more differing supports), so the formed path stays cheaper below: measured
+#: on hotspots of 1-10 sleepers, nh = 2-10 (``benchmarks/bench_iterative.py``), the
+#: iterative pass takes 0.63-0.97 of the formed one's time above both thresholds and
+#: 0.92-1.93x below them. The class-pair and class-space paths (many differing supports) need
+#: 176-287 iterations with the reference track's preconditioner and keep the formed path.
+ITERATIVE_MIN_HARMONICS = 400
+#: See :data:`ITERATIVE_MIN_HARMONICS`: the least M r [-].
+ITERATIVE_MIN_WORK = 1500
+#: GMRES stops at this relative residual of the preconditioned system [-].
+ITERATIVE_RTOL = 1e-13
+#: The solution is accepted when the true residual |H f - b| / |b| is within this [-];
+#: otherwise (or when GMRES stalls) the pass forms theta(0) and solves directly.
+ITERATIVE_ACCEPT = 1e-10
+#: Most GMRES iterations before the direct fallback [-] (11-30 were measured on the nominal
+#: hotspot from 10 to 300 km/h, nh = 2-10).
+ITERATIVE_MAX_ITERATIONS = 300
+
+
+def solves_iteratively(kern: Kernel) -> bool:
+    """Whether a pass with ``kern`` solves its contact force iteratively (the rule of
+    :data:`ITERATIVE_MIN_HARMONICS`)."""
+    if not isinstance(kern, StructuredKernel) or kern.class_space:
+        return False
+    r = int(kern.diff.size)
+    return 1 <= r <= kern.LOW_RANK_MAX and kern.M >= ITERATIVE_MIN_HARMONICS and kern.M * r >= ITERATIVE_MIN_WORK
+
+
+def _reference_preconditioner(op: ThetaIntegral, dg: np.ndarray, speed: float) -> np.ndarray:
+    """(N, b, b) inverses, per residue class, of H_u = theta_u(0) / v + diag(dg) (the uniform
+    track of the reference support, symmetrised like theta(0): theta_u(-omega) couples class
+    q like theta_u(omega) couples class -q), with the n = 0 harmonic and the pads left out
+    (identity rows)."""
+    kern = op.kern
+    lay = kern.lay
+    N, b = lay.members.shape
+    blocks = op.blocks
+    sym = np.zeros((N, b, b), dtype=complex)
+    for q in range(N):
+        bq = int(lay.mask[q].sum())
+        partner = (-q) % N
+        sym[q, :bq, :bq] = blocks[q, :bq, :bq] + np.conj(blocks[partner, :bq, :bq][::-1, ::-1])
+    sym /= 2.0 * np.pi * speed
+    diag = np.zeros((N, b), dtype=complex)
+    full_dg = np.zeros(kern.M, dtype=complex)
+    nz = lay.n != 0
+    full_dg[nz] = dg
+    diag[lay.mask] = full_dg[lay.members[lay.mask]]
+    ia = np.arange(b)
+    sym[:, ia, ia] += diag
+    pinned = ~lay.mask | (lay.members == lay.nt)  # pads and n = 0: identity rows and columns
+    sym = np.where(pinned[:, :, None] | pinned[:, None, :], 0.0, sym)
+    sym[:, ia, ia] = np.where(pinned, 1.0, sym[:, ia, ia])
+    inverse: np.ndarray = np.linalg.inv(sym)
+    return inverse
+
+
+def contact_force_iterative(op: ThetaIntegral, n: np.ndarray, wheel: Wheel, speed: float,
+                            Omega: float) -> tuple[np.ndarray, complex, int] | None:
+    """Contact-force harmonics F_m [N] of Eqs. 36-40 without forming theta(0): GMRES on
+    H f = (Q/v) theta*, h_mn = theta_mn(0)/v + delta_mn (1/k_H - 1/(m_w (m Omega)^2)), with
+    theta(0) X = (A X + P conj(A conj(P X))) / 2 pi (Theta(-omega) = P conj(Theta) P, P flips
+    m -> -m) applied through ``op`` and preconditioned by the exact inverse of the reference
+    track's part (block-diagonal by residue class). The same system as :func:`contact_force`;
+    the answers agree to ~1e-12.
+
+    Parameters
+    ----------
+    op : ThetaIntegral
+        A = sum_k w_k Theta(omega_k) over theta(0)'s final rule [m/N rad/s].
+    n : ndarray
+        (M,) harmonic numbers, including 0.
+    wheel : Wheel
+        The wheel.
+    speed : float
+        v [m/s].
+    Omega : float
+        2 pi v / l* [rad/s].
+
+    Returns
+    -------
+    tuple or None
+        (F (M,) [N], (theta(0) F)_0 [m], GMRES iterations [-]); None where GMRES did not reach
+        :data:`ITERATIVE_ACCEPT` within :data:`ITERATIVE_MAX_ITERATIONS` (the caller solves
+        directly).
+    """
+    import scipy.sparse.linalg as spla  # here, not at import: it loads charset_normalizer & co.
+
+    M = n.size
+    zero = int(np.flatnonzero(n == 0)[0])
+    nz = n != 0
+    Q = wheel.static_load
+    dg = 1.0 / wheel.contact_stiffness - 1.0 / (wheel.unsprung_mass * (n[nz].astype(float) * Omega) ** 2)
+
+    def theta(X: np.ndarray) -> np.ndarray:
+        P = X.shape[0]
+        R = op.matvec(np.concatenate([X, np.conj(X[:, ::-1])]))
+        out: np.ndarray = (R[:P] + np.conj(R[P:])[:, ::-1]) / (2.0 * np.pi)
+        return out
+
+    def embed(z: np.ndarray) -> np.ndarray:
+        x = np.zeros((1, M), dtype=complex)
+        x[0, nz] = z
+        return x
+
+    def h_matvec(z: np.ndarray) -> np.ndarray:
+        z = np.asarray(z).reshape(-1)
+        out: np.ndarray = theta(embed(z))[0, nz] / speed + dg * z
+        return out
+
+    inverse = _reference_preconditioner(op, dg, speed)
+    lay = op.kern.lay
+    gather = np.maximum(lay.members, 0)
+
+    def precondition(z: np.ndarray) -> np.ndarray:
+        x = embed(np.asarray(z).reshape(-1))[0]
+        xc = np.where(lay.mask, x[gather], 0.0)
+        yc = np.einsum("qab,qb->qa", inverse, xc)
+        out: np.ndarray = op.kern._to_harmonics(yc)[nz]
+        return out
+
+    unit = np.zeros((1, M), dtype=complex)
+    unit[0, zero] = 1.0
+    rhs = (Q / speed) * theta(unit)[0, nz]
+    count = [0]
+
+    def tick(_: object) -> None:
+        count[0] += 1
+
+    H = spla.LinearOperator((M - 1, M - 1), matvec=h_matvec, dtype=complex)
+    pre = spla.LinearOperator((M - 1, M - 1), matvec=precondition, dtype=complex)
+    f, info = spla.gmres(H, rhs, rtol=ITERATIVE_RTOL, atol=0.0, restart=min(M - 1, ITERATIVE_MAX_ITERATIONS),
+                         maxiter=1, M=pre, callback=tick, callback_type="pr_norm")
+    scale = float(np.linalg.norm(rhs))
+    if not np.all(np.isfinite(f)) or float(np.linalg.norm(h_matvec(f) - rhs)) > ITERATIVE_ACCEPT * max(scale, 1e-300):
+        return None
+    F = np.empty(M, dtype=complex)
+    F[nz] = f
+    F[zero] = -Q
+    return F, complex(theta(F[None])[0, zero]), count[0]
 
 
 def solve_pass(
@@ -371,13 +524,24 @@ def solve_pass(
     _, q1, ok1 = quad.adaptive(f_probe, panels, fmap, rtol, per_component=False, max_panels=max_panels,
                                discard=cache.discard)
     parts = cache.parts_of(q1.omega)  # the final rule's data, part by part (no gathered copy)
-    A = _theta_integral(kern, parts, q1.weight)
-    # Theta(-omega) = P conj(Theta(omega)) P, P flips m -> -m  (real-signal symmetry)
-    theta0 = (A + np.conj(A[::-1, ::-1])) / (2.0 * np.pi)
-    del A
 
-    # --- contact force harmonics, Eqs. 36-40
-    F = contact_force(theta0, n, wheel, speed, Omega)
+    # --- contact force harmonics, Eqs. 36-40: iteratively where theta(0) is large, else formed
+    solved = None
+    theta0: np.ndarray | None = None
+    if isinstance(kern, StructuredKernel) and solves_iteratively(kern):
+        op = ThetaIntegral(kern, [(prep, q1.weight[pos]) for pos, prep in parts])
+        solved = contact_force_iterative(op, n, wheel, speed, Omega)
+        del op  # it holds the parts' arrays: the energy pass frees them part by part
+    if solved is not None:
+        F, theta0_F, _ = solved
+    else:
+        A = _theta_integral(kern, parts, q1.weight)
+        # Theta(-omega) = P conj(Theta(omega)) P, P flips m -> -m  (real-signal symmetry)
+        theta0 = (A + np.conj(A[::-1, ::-1])) / (2.0 * np.pi)
+        del A
+        F = contact_force(theta0, n, wheel, speed, Omega)
+        theta0_F = complex(theta0[nt, :] @ F)
+    static_deflection = float(np.real(-theta0_F / speed))
     uni = with_uniform and isinstance(kern, StructuredKernel) and N > 1
     if uni:
         lay = kern.lay
@@ -426,4 +590,5 @@ def solve_pass(
     energy = np.real(energy)
     e_uni = float(energy[N]) if uni else None
     wb_final = select_prepared(spectra, q2.omega)["wb"]
-    return Pass(energy[:N], F, theta0, q1, q2, max(q1.error, q2.error), ok1 and ok2, nt, wb_final, e_uni)
+    return Pass(energy[:N], F, theta0, q1, q2, max(q1.error, q2.error), ok1 and ok2, nt, wb_final, e_uni,
+                static_deflection)

@@ -391,7 +391,7 @@ def _result(track: Track, speed: float, settings: SolverSettings, p: Pass, parts
     Omega = 2.0 * np.pi * speed / track.period_length
     tc = np.linspace(0.0, track.period_length / speed, settings.history_points, endpoint=False)
     force = np.real(np.exp(1j * np.outer(tc, n) * Omega) @ p.F)
-    static_deflection = float(np.real(-(p.theta0[p.nt, :] @ p.F) / speed))
+    static_deflection = p.static_deflection
     if settings.histories:
         th, rail_h, sleeper_h = _histories(track, speed, p, settings.history_points)
     else:

@@ -23,7 +23,7 @@ from trackdeg.core.dynamics import support_dynamic_stiffness
 from trackdeg.core.kernels import Kernel
 from trackdeg.core.params import Track
 
-__all__ = ["StructuredKernel", "apply_reference_class", "reference_class"]
+__all__ = ["StructuredKernel", "ThetaIntegral", "apply_reference_class", "reference_class"]
 
 
 class StructuredKernel(Kernel):
@@ -337,3 +337,63 @@ def apply_reference_class(y: np.ndarray, diag: np.ndarray, gD: np.ndarray, f: np
     yf = y @ f
     theta_f: np.ndarray = diag * f[None, :] - gD[:, None] * y * (yf[:, None] - y * f[None, :])
     return theta_f
+
+
+class ThetaIntegral:
+    """A = sum_k w_k Theta(omega_k) over the quadrature nodes as an operator, never formed:
+    A X for a few right-hand sides in O(K M) per right-hand side instead of the O(K M^2 r)
+    of :meth:`StructuredKernel.integral`, and the reference part of A (block-diagonal by
+    residue class, (N, b, b)) for a preconditioner.
+
+    Per node and class q (the Sherman-Morrison / Woodbury form of :class:`StructuredKernel`),
+    (Theta_k x)[q] = dd_k[q] x[q] - y_k[q] c_k[q], c_k[q] = g D_k[q] (y_k[q] . x[q]) +
+    (Phi Z_k Phi^H)(y_k . x)[q], so A x[q] = (sum_k w_k dd_k[q]) x[q] - sum_k y_k[q] w_k c_k[q]:
+    two (N, K, b) products and the (N r) Woodbury core per node. Units: A [m/N rad/s]
+    (Theta [m/N s] times the weights [rad/s]).
+
+    Each part's y is re-laid out class-major ((N, K, b) in memory) for the BLAS products;
+    the part's ``prep["y"]`` is replaced by a (K, N, b) view of that copy (the same numbers:
+    :meth:`StructuredKernel.apply` and the energy pass read any strides), so no second copy
+    lives on.
+    """
+
+    def __init__(self, kern: StructuredKernel, pieces: list[tuple[dict[str, np.ndarray], np.ndarray]]) -> None:
+        """``pieces``: (prepared data of :meth:`StructuredKernel.prepare`, their weights (K,))."""
+        self.kern = kern
+        N, b = kern.lay.members.shape
+        self.dsum = np.zeros((N, b), dtype=complex)
+        self.blocks = np.zeros((N, b, b), dtype=complex)
+        self._pieces: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]] = []
+        for prep, w in pieces:
+            yT = np.ascontiguousarray(prep["y"].transpose(1, 0, 2))  # (N, K, b)
+            prep["y"] = yT.transpose(1, 0, 2)
+            gDT = np.ascontiguousarray(prep["gD"].T)  # (N, K)
+            self.dsum += np.tensordot(w, prep["dd"], axes=(0, 0))
+            wgD = w[None, :] * gDT  # (N, K)
+            # the reference part: diag(sum w dd) - sum_k w g D y y^T per class
+            self.blocks -= np.matmul(yT.transpose(0, 2, 1), wgD[:, :, None] * yT)
+            self._pieces.append((yT, w, gDT, prep.get("PZ"), prep.get("Zhat")))
+        ia = np.arange(b)
+        self.blocks[:, ia, ia] += self.dsum
+
+    def matvec(self, X: np.ndarray) -> np.ndarray:
+        """A X for X (P, M) (force harmonics [N]) -> (P, M) [m rad/s]."""
+        kern = self.kern
+        lay = kern.lay
+        xc = X[:, np.maximum(lay.members, 0)]  # (P, N, b)
+        if not kern.full_classes:
+            xc = np.where(lay.mask[None], xc, 0.0)
+        xt = np.ascontiguousarray(xc.transpose(1, 2, 0))  # (N, b, P)
+        out = self.dsum[:, :, None] * xt
+        conj_phi = kern._phic.conj().T  # (r, N)
+        for yT, w, gDT, PZ, Zhat in self._pieces:
+            yf = np.matmul(yT, xt)  # (N, K, P): y . x per class and node
+            coef = gDT[:, :, None] * yf
+            if Zhat is not None:
+                coef += np.matmul(Zhat, yf.transpose(1, 0, 2)).transpose(1, 0, 2)
+            elif PZ is not None:
+                N, K, P = yf.shape
+                vf = (conj_phi @ yf.reshape(N, K * P)).reshape(-1, K, P).transpose(1, 0, 2)  # (K, r, P)
+                coef += np.matmul(PZ, vf).transpose(1, 0, 2)
+            out -= np.matmul(yT.transpose(0, 2, 1), w[None, :, None] * coef)  # (N, b, P)
+        return kern._to_harmonics(out.transpose(2, 0, 1))
