@@ -7,9 +7,11 @@ One real evaluation (the sample network's first job, solved once) is copied N ti
 distinct hotspot keys into a :class:`~trackdeg.pipeline.spill.Spill` (as a spilled run hands
 them to the writers), then each writer runs in a fresh process of its own; printed: the
 process's RSS before the write and its peak during it (VmHWM, reset just before the write),
-the growth per evaluation [kB] between the two N, and the wall time. ``rerun`` is measured
-with its RRD footer (the default: a manifest of every chunk, which ``rerun rrd verify``
-requires) and without it, to show where its growth is.
+the growth per evaluation [kB] between the two N, and the wall time. ``rerun`` is the default
+writer (files of at most ``RRD_PART_EVALUATIONS`` evaluations, each with its RRD footer: a
+manifest of every chunk, which ``rerun rrd verify`` requires); ``rerun-one-file`` is the same
+recording in one file (the writer before the parts), ``rerun-no-footer`` one file without the
+footer, to show where the growth is.
 """
 
 from __future__ import annotations
@@ -81,9 +83,11 @@ def write_one(inputs: Path, writer: str, out: Path) -> None:
     t0 = time.perf_counter()
     if writer == "mcap":
         rec.write_mcap(out / "x.mcap", summary, tracks, spill, ids)
-    elif writer == "rerun":
+    elif writer == "rerun":  # the default: parts of RRD_PART_EVALUATIONS evaluations
         rec.write_rrd(out / "x.rrd", summary, tracks, spill, ids)
-    else:  # rerun without the footer: the same writer's stream, saved with write_footer=False
+    elif writer == "rerun-one-file":  # before issue 17's parts: one file whatever the run's size
+        rec.write_rrd_parts(out / "x.rrd", summary, tracks, spill, ids, part_evaluations=10**12)
+    else:  # rerun in one file without the footer: the same writer's stream, saved with write_footer=False
         import rerun as rr
 
         from trackdeg.io.recordings import rerun as writer_module
@@ -91,7 +95,7 @@ def write_one(inputs: Path, writer: str, out: Path) -> None:
         real = rr.RecordingStream.save
         rr.RecordingStream.save = lambda self, path, **kw: real(self, path, **{**kw, "write_footer": False})  # type: ignore[method-assign]
         try:
-            writer_module.write_rrd(out / "x.rrd", summary, tracks, spill, ids)
+            writer_module.write_rrd_parts(out / "x.rrd", summary, tracks, spill, ids, part_evaluations=10**12)
         finally:
             rr.RecordingStream.save = real  # type: ignore[method-assign]
     wall = time.perf_counter() - t0
@@ -113,7 +117,7 @@ def main() -> None:
         inputs = {n: make_spill(n, folder) for n in ns}
         print("writer | evaluations | RSS before [MiB] | peak RSS while writing [MiB] | wall [s]")
         peaks: dict[str, dict[int, float]] = {}
-        for writer in ("mcap", "rerun", "rerun-no-footer"):
+        for writer in ("mcap", "rerun", "rerun-one-file", "rerun-no-footer"):
             for n in ns:
                 out = folder / f"{writer}-{n}"
                 out.mkdir()

@@ -126,14 +126,13 @@ from pathlib import Path
 from trackdeg.io import recordings as rec
 from trackdeg.pipeline import orchestrator
 profile, operations, db, out, marker = sys.argv[1:6]
-inner = rec.write_rrd
 
 def slow_rrd(path, *args, **kwargs):
     Path(path).write_bytes(b"partial")          # a half-made file in the staging folder
     Path(marker).write_text(str(Path(path).parent))
     time.sleep(600)
 
-rec.write_rrd = slow_rrd
+rec.write_rrd_parts = slow_rrd  # what the pipeline calls (a recording in one or more files)
 orchestrator.evaluate_network(profile, operations, db, out, jobs=1)
 """
 

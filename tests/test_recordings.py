@@ -690,3 +690,135 @@ def test_run_records_top_is_the_store_ranking(tmp_path: Path, run: dict) -> None
     assert {v["origin"] for v in read_rrd(paths[1]).views if v["class"] == "BarChart"} == {
         "hotspots/42/energy_by_speed", "hotspots/41/energy_by_speed"}  # fmt: skip
     assert rec.hotspot_order(summary, records, ids) == [42, 41]
+
+
+# --------------------------------------------------------------------------------------
+# A recording in part files (issue 17: the Rerun writer's memory bounded by a part)
+# --------------------------------------------------------------------------------------
+def test_rrd_in_parts_reads_as_the_one_file_recording(tmp_path: Path, run: dict, rrd: rec.RrdContents) -> None:
+    """Written one hotspot per file (``part_evaluations=1``: a part holds whole hotspots, so the
+    first holds both evaluations of hotspot 11), the files read back together as exactly the
+    one-file recording: the same recording id, entities, values, timelines and blueprint. The
+    first file alone holds the summary, the tracks and the first hotspot; the part holds only
+    the second; each is a complete Rerun recording."""
+    files = rec.write_rrd_parts(tmp_path / "p.rrd", run["summary"], run["tracks"], run["evaluations"], run["ids"],
+                                part_evaluations=1)
+    assert files == [tmp_path / "p.rrd", tmp_path / "p.part-002.rrd"]
+    assert rec.rrd_parts_of(files[0]) == files[1:]
+    together = read_rrd(files[0])
+    assert together.recording_id == rrd.recording_id
+    assert together.application_id == rrd.application_id
+    assert _same(together.temporal, rrd.temporal)
+    assert _same(together.static, rrd.static)
+    assert together.timelines == rrd.timelines
+    def views(contents: rec.RrdContents) -> list[list[tuple[str, str]]]:
+        return sorted(sorted(v.items()) for v in contents.views)
+
+    assert views(together) == views(rrd)
+    assert together.time_panel_timeline == rrd.time_panel_timeline
+    first = read_rrd(files[0], with_parts=False)
+    assert "run/summary" in first.static
+    assert any(e.startswith("tracks/") for e in first.entity_paths)
+    assert any(e.startswith("hotspots/11/") for e in first.entity_paths)
+    assert not any(e.startswith("hotspots/12/") for e in first.entity_paths)
+    assert rec.check_rrd(files[1]) == 1
+    part = read_rrd(files[1], with_parts=False)
+    assert part.recording_id == rrd.recording_id
+    assert {e.split("/")[0] for e in part.entity_paths} == {"hotspots"}
+    assert all(e.startswith("hotspots/12/") for e in part.entity_paths)
+    assert not list(tmp_path.glob(".*partial"))
+
+
+def test_rrd_parts_default_keeps_a_small_run_in_one_file(tmp_path: Path, run: dict) -> None:
+    """Up to RRD_PART_EVALUATIONS evaluations the recording is one file, as before."""
+    files = rec.write_rrd_parts(tmp_path / "one.rrd", run["summary"], run["tracks"], run["evaluations"], run["ids"])
+    assert files == [tmp_path / "one.rrd"]
+    assert rec.RRD_PART_EVALUATIONS >= 965  # the 100 km benchmark network stays one file
+    assert rec.rrd_parts_of(files[0]) == []
+    with pytest.raises(ValueError, match="part_evaluations"):
+        rec.write_rrd_parts(tmp_path / "x.rrd", run["summary"], run["tracks"], run["evaluations"], run["ids"],
+                            part_evaluations=0)
+
+
+def test_rrd_parts_failed_write_leaves_no_file(tmp_path: Path, run: dict, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A writer that fails in its second part removes the first file too: no partial recording."""
+    real = rerun_writer._log_hotspot
+
+    def fail_on_12(out, hid, evals, bars):  # type: ignore[no-untyped-def]
+        if hid == 12:
+            raise RuntimeError("disk full")
+        real(out, hid, evals, bars)
+
+    monkeypatch.setattr(rerun_writer, "_log_hotspot", fail_on_12)
+    with pytest.raises(RuntimeError, match="disk full"):
+        rec.write_rrd_parts(tmp_path / "f.rrd", run["summary"], run["tracks"], run["evaluations"], run["ids"],
+                            part_evaluations=1)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_rrd_parts_of_matches_only_its_own_parts(tmp_path: Path) -> None:
+    """``<stem>.part-NNN.rrd`` (three digits or more) of this stem, in part order; not another
+    run's, not a temporary file, not a two-digit name."""
+    for name in ("run-1.part-010.rrd", "run-1.part-002.rrd", "run-1.part-02.rrd", "run-10.part-002.rrd",
+                 ".run-1.part-003.rrd.123.abc.partial", "run-1.part-003.rrd.bak", "run-1.rrd"):
+        (tmp_path / name).write_bytes(b"")
+    assert rec.rrd_parts_of(tmp_path / "run-1.rrd") == [tmp_path / "run-1.part-002.rrd",
+                                                        tmp_path / "run-1.part-010.rrd"]
+    assert rec.rrd_part_path(tmp_path / "run-1.rrd", 2) == tmp_path / "run-1.part-002.rrd"
+    with pytest.raises(ValueError, match="numbered from 2"):
+        rec.rrd_part_path(tmp_path / "run-1.rrd", 1)
+
+
+def test_read_rrd_refuses_a_part_of_another_recording(tmp_path: Path, run: dict) -> None:
+    """A part file beside the recording that carries another recording id is an error, not merged."""
+    main = write_rrd(tmp_path / "m.rrd", run["summary"], run["tracks"], run["evaluations"], run["ids"])
+    other = replace(run["summary"], run_key="z" * 64)
+    write_rrd(tmp_path / "m.part-002.rrd", other, run["tracks"][:1], [], {})
+    with pytest.raises(RecordingError, match="another recording"):
+        read_rrd(main)
+    assert read_rrd(main, with_parts=False).recording_id == read_rrd(run["rrd"]).recording_id
+
+
+def test_replay_opens_every_part(monkeypatch: pytest.MonkeyPatch, tmp_path: Path, run: dict) -> None:
+    """``trackdeg replay`` checks the part files and gives the viewer (or, headless, the printed
+    command) the first file and every part."""
+    files = rec.write_rrd_parts(tmp_path / "p.rrd", run["summary"], run["tracks"], run["evaluations"], run["ids"],
+                                part_evaluations=1)
+    launched: list[list[str]] = []
+    monkeypatch.setattr("trackdeg.cli.replay._launch_viewer", lambda cmd: launched.append(cmd) or 0)
+    monkeypatch.setenv("DISPLAY", ":0")
+    result = runner.invoke(app, ["replay", str(files[0])])
+    assert result.exit_code == 0, result.output
+    assert launched[0][-2:] == [str(f) for f in files]
+    monkeypatch.delenv("DISPLAY")
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    result = runner.invoke(app, ["replay", str(files[0])])
+    assert result.exit_code == 0, result.output
+    assert f"rerun {files[0]} {files[1]}" in result.output
+    files[1].write_bytes(b"not a recording")  # a damaged part is refused like a damaged file
+    result = runner.invoke(app, ["replay", str(files[0])])
+    assert result.exit_code == 2
+    assert "p.part-002.rrd" in result.output
+
+
+def test_publish_recordings_moves_parts_and_drops_stale_ones(tmp_path: Path, run: dict) -> None:
+    """Publishing a recording in parts moves every part into the output folder and removes part
+    files of an earlier recording of the same name that this one does not have."""
+    from trackdeg.pipeline import steps
+    from trackdeg.pipeline.results import RecordingPaths
+
+    out = tmp_path / "out"
+    stage = steps.staging_dir_for(out, "k" * 64)
+    mcap, rrd_path = rec.recording_paths(stage, 7, "k" * 64)
+    write_mcap(mcap, run["summary"], run["tracks"], run["evaluations"], run["ids"])
+    files = rec.write_rrd_parts(rrd_path, run["summary"], run["tracks"], run["evaluations"], run["ids"],
+                                part_evaluations=1)
+    stale = rec.rrd_part_path(out / rrd_path.name, 3)
+    stale.write_bytes(b"an earlier run's part")
+    published = steps.publish_recordings(RecordingPaths(mcap, files[0], tuple(files[1:])), out)
+    assert published.rrd == out / rrd_path.name
+    assert published.rrd_parts == (out / files[1].name,)
+    assert published.rrd_files == (published.rrd, *published.rrd_parts)
+    assert not stale.exists()
+    assert not stage.exists()
+    assert _same(read_rrd(published.rrd).temporal, read_rrd(run["rrd"]).temporal)

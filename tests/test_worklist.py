@@ -294,4 +294,43 @@ def test_run_json_end_to_end_is_clean_json(tmp_path: Path) -> None:
     stored = hotspots(f"sqlite:///{db}", run=payload["run_id"])
     assert [h["rank"] for h in payload["top"]] == list(stored["rank"][: len(payload["top"])])
     assert [h["score_J_per_year"] for h in payload["top"]] == list(stored["score_J_per_year"][: len(payload["top"])])
-    assert set(payload["recordings"]) == {"mcap", "rrd"}
+    assert set(payload["recordings"]) == {"mcap", "rrd", "rrd_parts"}
+    assert payload["recordings"]["rrd_parts"] == []  # a small run's recording is one file
+
+
+def test_run_writes_a_large_recording_in_parts(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A run with more evaluations than RRD_PART_EVALUATIONS (here lowered to 4) publishes its
+    Rerun recording as the first file and part files beside it: ``--json`` lists them under
+    ``recordings.rrd_parts``, each part passes the Rerun reader, together they hold every
+    stored hotspot, and the plain output names them."""
+    from trackdeg.io import recordings as rec
+    from trackdeg.io.recordings import rerun as rerun_writer
+    from trackdeg.testing.synthetic import write_network
+
+    monkeypatch.setattr(rerun_writer, "RRD_PART_EVALUATIONS", 4)
+    files = write_network(tmp_path / "net", 4.0, 3)
+    db = tmp_path / "p.db"
+    out_dir = tmp_path / "out"
+    code, out, err = _invoke("run", "--no-prefect", "--json", str(files["profile"]), str(files["operations"]),
+                             "--db", f"sqlite:///{db}", "--out", str(out_dir))
+    assert code == 0, err
+    payload = json.loads(out)
+    parts = [Path(p) for p in payload["recordings"]["rrd_parts"]]
+    first = Path(payload["recordings"]["rrd"])
+    assert payload["n_evaluations"] > 8, payload["n_evaluations"]
+    assert len(parts) >= 2
+    assert parts == rec.rrd_parts_of(first)
+    assert all(p.parent == out_dir for p in parts)
+    for p in parts:
+        assert rec.check_rrd(p) == 1
+    contents = rec.read_rrd(first)
+    ids = {int(e.split("/")[1]) for e in contents.entity_paths if e.startswith("hotspots/")}
+    from trackdeg.store.read import section_ids
+
+    assert ids == set(section_ids(f"sqlite:///{db}", payload["run_id"]).values())  # every stored section
+    assert not ids <= {int(e.split("/")[1]) for e in rec.read_rrd(first, with_parts=False).entity_paths
+                       if e.startswith("hotspots/")}
+    code, text, err = _invoke("run", "--no-prefect", str(files["profile"]), str(files["operations"]),
+                              "--db", f"sqlite:///{db}", "--out", str(out_dir))
+    assert code == 0, err
+    assert f"rrd parts: {len(parts)} more file(s)" in text

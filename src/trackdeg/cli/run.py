@@ -382,6 +382,11 @@ def print_result(result: Any, server: tuple[float, float | None] | None = None) 
     if result.recordings is not None:
         typer.echo(f"mcap: {result.recordings.mcap}")
         typer.echo(f"rrd:  {result.recordings.rrd}")
+        if result.recordings.rrd_parts:
+            n = len(result.recordings.rrd_parts)
+            typer.echo(f"rrd parts: {n} more file(s) of the same recording beside it, "
+                       f"{result.recordings.rrd_parts[0].name} .. {result.recordings.rrd_parts[-1].name}"
+                       " (trackdeg replay opens them all)")
 
 
 def result_json(result: Any) -> str:
@@ -397,8 +402,9 @@ def result_json(result: Any) -> str:
         "top": [{k: jsonable(v) for k, v in row.items()} for row in result.ranking],
         "lines": [{k: jsonable(v) for k, v in row.items()} for row in result.line_summary],
         "timings_s": {k: jsonable(v) for k, v in result.timings.items()},
-        "recordings": None if result.recordings is None else {"mcap": str(result.recordings.mcap),
-                                                                 "rrd": str(result.recordings.rrd)},
+        "recordings": None if result.recordings is None else {
+            "mcap": str(result.recordings.mcap), "rrd": str(result.recordings.rrd),
+            "rrd_parts": [str(p) for p in result.recordings.rrd_parts]},
     }
     return json.dumps(payload, indent=2)
 

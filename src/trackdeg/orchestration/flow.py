@@ -182,7 +182,8 @@ def recordings_task(mapped: MappedNetwork, evaluations: Sequence[Evaluation], in
     the run's spilled evaluations, in the flow's process)."""
     t0 = time.perf_counter()
     paths = steps.record_run(mapped, evaluations, inputs, ranking, outcome, out_dir, db_url)
-    get_run_logger().info("recordings %s, %s in %.2f s", paths.mcap, paths.rrd, time.perf_counter() - t0)
+    get_run_logger().info("recordings %s, %s (+%d part file(s)) in %.2f s", paths.mcap, paths.rrd, len(paths.rrd_parts),
+                          time.perf_counter() - t0)
     return paths
 
 

@@ -134,10 +134,21 @@ class StoreInputs:
 
 @dataclass(frozen=True)
 class RecordingPaths:
-    """Where a run's recordings are (after :func:`trackdeg.pipeline.steps.publish_recordings`)."""
+    """Where a run's recordings are (after :func:`trackdeg.pipeline.steps.publish_recordings`).
+
+    ``rrd_parts``: the Rerun recording's further files beside ``rrd`` (``<stem>.part-002.rrd``,
+    ...), for a run of more than :data:`trackdeg.io.recordings.RRD_PART_EVALUATIONS`
+    evaluations (:func:`trackdeg.io.recordings.write_rrd_parts`); empty where it is one file.
+    """
 
     mcap: Path
     rrd: Path
+    rrd_parts: tuple[Path, ...] = ()
+
+    @property
+    def rrd_files(self) -> tuple[Path, ...]:
+        """Every file of the Rerun recording: ``rrd``, then its parts."""
+        return (self.rrd, *self.rrd_parts)
 
 
 @dataclass(frozen=True)

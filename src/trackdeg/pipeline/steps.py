@@ -534,8 +534,8 @@ def build_recordings(mapped: MappedNetwork, evaluations: Sequence[Evaluation], i
                                            hotspot_ids=hotspot_ids)
     mcap, rrd = rec.recording_paths(staging_dir, run_id, run_key)
     rec.write_mcap(mcap, summary, tracks, records, hotspot_ids)
-    rec.write_rrd(rrd, summary, tracks, records, hotspot_ids)
-    return RecordingPaths(mcap, rrd)
+    rrd_files = rec.write_rrd_parts(rrd, summary, tracks, records, hotspot_ids)
+    return RecordingPaths(mcap, rrd_files[0], tuple(rrd_files[1:]))
 
 
 def staging_dir_for(out_dir: str | Path, run_key: str) -> Path:
@@ -547,10 +547,17 @@ def staging_dir_for(out_dir: str | Path, run_key: str) -> Path:
 
 def publish_recordings(paths: RecordingPaths, out_dir: str | Path) -> RecordingPaths:
     """Move the staged recordings into ``out_dir`` (:func:`trackdeg.pipeline.outdir.publish`:
-    flushed, then renamed within ``out_dir``'s file system) and remove the staging folder."""
-    mcap, rrd = outdir.publish([paths.mcap, paths.rrd], out_dir)
+    flushed, then renamed within ``out_dir``'s file system; the Rerun recording's part files
+    before its first file, which is renamed last), remove part files of an earlier recording
+    of the same name that this one does not have, and remove the staging folder."""
+    from trackdeg.io.recordings import rrd_parts_of
+
+    moved = outdir.publish([*paths.rrd_parts, paths.mcap, paths.rrd], out_dir)
+    parts, (mcap, rrd) = tuple(moved[:-2]), moved[-2:]
+    for stale in set(rrd_parts_of(rrd)) - set(parts):
+        stale.unlink(missing_ok=True)
     shutil.rmtree(paths.mcap.parent, ignore_errors=True)
-    return RecordingPaths(mcap, rrd)
+    return RecordingPaths(mcap, rrd, parts)
 
 
 def record_run(mapped: MappedNetwork, evaluations: Sequence[Evaluation], inputs: StoreInputs,

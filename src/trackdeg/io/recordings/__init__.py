@@ -49,6 +49,8 @@ from trackdeg.io.recordings.naming import (
     SAFE_NAME_MAX_LENGTH,
     RecordingNames,
     recording_paths,
+    rrd_part_path,
+    rrd_parts_of,
     safe_name,
     unique_names,
 )
@@ -66,8 +68,10 @@ from trackdeg.io.recordings.rerun import (
     BLUEPRINT_MAX_TRACKS,
     CHAINAGE_MM_PER_M,
     RERUN_APP_ID,
+    RRD_PART_EVALUATIONS,
     hotspot_order,
     write_rrd,
+    write_rrd_parts,
 )
 from trackdeg.io.recordings.rerun_read import RrdContents, check_rrd, read_rrd
 
@@ -80,6 +84,7 @@ __all__ = [
     "MAX_PROFILE_POINTS",
     "RECORDINGS_VERSION",
     "RERUN_APP_ID",
+    "RRD_PART_EVALUATIONS",
     "SAFE_NAME_MAX_LENGTH",
     "SCHEMA_NAMES",
     "RecordingError",
@@ -109,4 +114,7 @@ __all__ = [
     "write_file_atomically",
     "write_mcap",
     "write_rrd",
+    "write_rrd_parts",
+    "rrd_part_path",
+    "rrd_parts_of",
 ]

@@ -7,6 +7,7 @@ that give one safe name in a run are told apart by :func:`unique_names`.
 
 from __future__ import annotations
 
+import glob
 import hashlib
 import os
 import re
@@ -146,3 +147,28 @@ def recording_paths(out_dir: str | os.PathLike[str], run_id: int,
     out = Path(out_dir)
     stem = f"run-{int(run_id)}" if run_key is None else f"run-{int(run_id)}-{run_key[:RUN_KEY_CHARS]}"
     return out / f"{stem}.mcap", out / f"{stem}.rrd"
+
+
+#: The part files of a Rerun recording in several files: ``<stem>.part-<NNN>.rrd``, NNN from 002.
+RRD_PART_PATTERN = re.compile(r"\.part-(\d{3,})\.rrd$")
+
+
+def rrd_part_path(rrd: str | os.PathLike[str], part: int) -> Path:
+    """The file of part ``part`` (>= 2) of the Rerun recording ``rrd`` (``<stem>.rrd``, its
+    part 1): ``<stem>.part-<part:03d>.rrd`` beside it."""
+    if part < 2:
+        raise ValueError(f"part files are numbered from 2 (part 1 is the .rrd itself), got {part}")
+    path = Path(rrd)
+    return path.with_name(f"{path.stem}.part-{int(part):03d}.rrd")
+
+
+def rrd_parts_of(rrd: str | os.PathLike[str]) -> list[Path]:
+    """The part files beside the Rerun recording ``rrd`` (``<stem>.part-NNN.rrd``), in part
+    order; empty for a recording in one file."""
+    path = Path(rrd)
+    found = []
+    for candidate in path.parent.glob(f"{glob.escape(path.stem)}.part-*.rrd"):
+        m = RRD_PART_PATTERN.search(candidate.name)
+        if m and candidate.name == f"{path.stem}.part-{m.group(1)}.rrd":
+            found.append((int(m.group(1)), candidate))
+    return [c for _, c in sorted(found)]

@@ -36,7 +36,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from trackdeg.io.recordings.files import atomic_file
-from trackdeg.io.recordings.naming import RecordingNames
+from trackdeg.io.recordings.naming import RecordingNames, rrd_part_path
 from trackdeg.io.recordings.records import (
     EvaluationScan,
     RunSummary,
@@ -56,6 +56,10 @@ CHAINAGE_MM_PER_M = 1000
 #: Tracks and hotspots given their own views in the default Rerun blueprint (the data holds all).
 BLUEPRINT_MAX_TRACKS = 8
 BLUEPRINT_MAX_HOTSPOTS = 12
+#: Most evaluations per Rerun file [-] (:func:`write_rrd_parts`): a part's writer holds ~94 kB
+#: of footer manifest per evaluation, ~94 MB at this size (``benchmarks/bench_recordings_memory.py``).
+#: The 100 km benchmark network (965 evaluations) stays one file.
+RRD_PART_EVALUATIONS = 1000
 
 
 def chainage_mm(chainage_m: np.ndarray) -> np.ndarray:
@@ -198,44 +202,41 @@ def _log_tracks(out: ChunkWriter, tracks: Sequence[TrackRecord], names: Recordin
         _log_along(out, f"{root}/r", mm, t.sleeper, t.r, "r [-]")
 
 
-def _log_hotspots(out: ChunkWriter, evaluations: Sequence[Evaluation], hotspot_ids: Mapping[str, int],
-                  scan: EvaluationScan) -> None:
-    """Every ``hotspots/<id>/...`` entity of ``evaluations``, one hotspot at a time."""
+def _log_hotspot(out: ChunkWriter, hid: int, evals: Sequence[Evaluation], bars: BarValues) -> None:
+    """Every ``hotspots/<id>/...`` entity of one hotspot ``hid`` and its ``evals``."""
     import rerun as rr
 
-    bars = BarValues()
-    for hid, evals in hotspot_groups(evaluations, scan, hotspot_ids):
-        root = f"hotspots/{hid}"
-        named = RecordingNames.hotspot_labels(evals)
-        labels = [label for label, _ in named]
-        out.rec.log(f"{root}/info", rr.TextDocument(_hotspot_markdown(hid, evals[0], labels),
-                                                    media_type="text/markdown"), static=True)  # fmt: skip
-        for e, label in zip(evals, labels, strict=True):
-            mm = chainage_mm(e.chainage_m)
-            _log_along(out, f"{root}/energy/{label}", mm, e.sleepers, e.energy_J, f"E_i {label} [J]")
-            # DD_i lies between supports i and i+1: logged at their mid chainage and at sleeper i
-            mid = chainage_mm(0.5 * (e.chainage_m[:-1] + e.chainage_m[1:]))
-            _log_along(out, f"{root}/dd/{label}", mid, e.sleepers[:-1], e.dd_J, f"DD_i {label} [J]")
-            _log_over_time(out, f"{root}/contact_force/{label}", e.contact_force_time_s, e.contact_force_N,
-                           f"F_c {label} [N]")  # fmt: skip
-            _log_over_time(out, f"{root}/displacement/rail/{label}", e.history_time_s, e.rail_displacement_m,
-                           f"rail {label} [m]")  # fmt: skip
-            _log_over_time(out, f"{root}/displacement/sleeper/{label}", e.history_time_s, e.sleeper_displacement_m,
-                           f"sleeper {label} [m]")  # fmt: skip
-        by_group: dict[str, list[Evaluation]] = {}
-        for e, (_, group_name) in zip(evals, named, strict=True):
-            by_group.setdefault(group_name, []).append(e)
-        for group, same in by_group.items():
-            speeds = np.array([round(e.speed_kmh) for e in same], dtype=np.int64)
-            # one rr.BarChart(E_i) per speed, as one chunk
-            bar_values = ArrowBatch(bars.rows([e.energy_J for e in same]))
-            out.temporal(f"{root}/energy_by_speed/{group}", [rr.TimeColumn("speed_kmh", sequence=speeds)],
-                         [rr.ComponentColumn(rr.BarChart.descriptor_values(), bar_values)])
-            for metric, attr in (("rms", "rms_J"), ("mdd", "mdd_J"), ("rms_dd", "rms_dd_J")):
-                entity = f"{root}/indicators/{metric}/{group}"
-                out.static(entity, series_name(f"{metric} {group} [J]"))
-                out.temporal(entity, [rr.TimeColumn("speed_kmh", sequence=speeds)],
-                             [scalars_column(np.array([getattr(e, attr) for e in same], dtype=np.float64))])
+    root = f"hotspots/{hid}"
+    named = RecordingNames.hotspot_labels(evals)
+    labels = [label for label, _ in named]
+    out.rec.log(f"{root}/info", rr.TextDocument(_hotspot_markdown(hid, evals[0], labels),
+                                                media_type="text/markdown"), static=True)  # fmt: skip
+    for e, label in zip(evals, labels, strict=True):
+        mm = chainage_mm(e.chainage_m)
+        _log_along(out, f"{root}/energy/{label}", mm, e.sleepers, e.energy_J, f"E_i {label} [J]")
+        # DD_i lies between supports i and i+1: logged at their mid chainage and at sleeper i
+        mid = chainage_mm(0.5 * (e.chainage_m[:-1] + e.chainage_m[1:]))
+        _log_along(out, f"{root}/dd/{label}", mid, e.sleepers[:-1], e.dd_J, f"DD_i {label} [J]")
+        _log_over_time(out, f"{root}/contact_force/{label}", e.contact_force_time_s, e.contact_force_N,
+                       f"F_c {label} [N]")  # fmt: skip
+        _log_over_time(out, f"{root}/displacement/rail/{label}", e.history_time_s, e.rail_displacement_m,
+                       f"rail {label} [m]")  # fmt: skip
+        _log_over_time(out, f"{root}/displacement/sleeper/{label}", e.history_time_s, e.sleeper_displacement_m,
+                       f"sleeper {label} [m]")  # fmt: skip
+    by_group: dict[str, list[Evaluation]] = {}
+    for e, (_, group_name) in zip(evals, named, strict=True):
+        by_group.setdefault(group_name, []).append(e)
+    for group, same in by_group.items():
+        speeds = np.array([round(e.speed_kmh) for e in same], dtype=np.int64)
+        # one rr.BarChart(E_i) per speed, as one chunk
+        bar_values = ArrowBatch(bars.rows([e.energy_J for e in same]))
+        out.temporal(f"{root}/energy_by_speed/{group}", [rr.TimeColumn("speed_kmh", sequence=speeds)],
+                     [rr.ComponentColumn(rr.BarChart.descriptor_values(), bar_values)])
+        for metric, attr in (("rms", "rms_J"), ("mdd", "mdd_J"), ("rms_dd", "rms_dd_J")):
+            entity = f"{root}/indicators/{metric}/{group}"
+            out.static(entity, series_name(f"{metric} {group} [J]"))
+            out.temporal(entity, [rr.TimeColumn("speed_kmh", sequence=speeds)],
+                         [scalars_column(np.array([getattr(e, attr) for e in same], dtype=np.float64))])
 
 
 def write_rrd(
@@ -245,31 +246,92 @@ def write_rrd(
     evaluations: Sequence[Evaluation],
     hotspot_ids: Mapping[str, int],
 ) -> Path:
-    """Write the run's Rerun recording with its default blueprint (layout in the module docstring).
+    """Write the run's Rerun recording with its default blueprint (layout in the module
+    docstring); its first file, ``path`` (:func:`write_rrd_parts`: a run of more than
+    :data:`RRD_PART_EVALUATIONS` evaluations continues in part files beside it)."""
+    return write_rrd_parts(path, summary, tracks, evaluations, hotspot_ids)[0]
+
+
+def write_rrd_parts(
+    path: str | os.PathLike[str],
+    summary: RunSummary,
+    tracks: Sequence[TrackRecord],
+    evaluations: Sequence[Evaluation],
+    hotspot_ids: Mapping[str, int],
+    *,
+    part_evaluations: int | None = None,
+) -> list[Path]:
+    """Write the run's Rerun recording with its default blueprint (layout in the module
+    docstring), in files of at most ``part_evaluations`` evaluations each (default
+    :data:`RRD_PART_EVALUATIONS`; whole hotspots per file, so one may hold more where a single
+    hotspot has more).
+
+    ``path`` holds the run summary, the blueprint, every track and the first hotspots; the
+    rest follow in ``<stem>.part-002.rrd``, ``.part-003.rrd``, ...
+    (:func:`~trackdeg.io.recordings.naming.rrd_part_path`). Every file is a complete Rerun
+    recording with its own footer, and all carry the same application and recording id, so
+    the viewer merges the files it is given into one recording (``rerun run-1.rrd
+    run-1.part-*.rrd``; ``trackdeg replay`` passes them all). Why parts: the Rerun file sink
+    keeps a manifest entry per chunk in memory until it writes the footer (~94 kB per
+    evaluation), so one file's writer grows with the network; a part's is freed when it is
+    closed (docs/PERFORMANCE.md, "Recordings").
 
     ``hotspot_ids`` maps each evaluation's ``section_key`` to the store's hotspot id (the
     ``<id>`` of ``hotspots/<id>/...``). Fully offline (``RecordingStream.save``); the recording
-    id is derived from ``run_key``, so a re-run of the same inputs gives the same recording id.
-    Written under a temporary name and renamed when complete. Raises
+    id is derived from ``run_key``, so a re-run of the same inputs gives the same recording id
+    and the same files. Each file is written under a temporary name and renamed when complete;
+    if any fails, the files already written are removed. Raises
     :class:`~trackdeg.errors.RecordingError` for evaluations the layout cannot hold
     (:func:`~trackdeg.io.recordings.records.check_evaluations`).
+
+    Returns
+    -------
+    list of Path
+        ``path``, then the part files in order.
     """
     import rerun as rr
 
+    limit = RRD_PART_EVALUATIONS if part_evaluations is None else int(part_evaluations)
+    if limit < 1:
+        raise ValueError(f"part_evaluations must be >= 1, got {part_evaluations!r}")
     scan = scan_evaluations(evaluations, hotspot_ids)  # the checks and the small tables, in one pass
     names = RecordingNames.of_pairs([*((t.line_id, t.track) for t in tracks), *scan.pairs])
-    rec = rr.RecordingStream(RERUN_APP_ID, recording_id=uuid.uuid5(uuid.NAMESPACE_URL, f"trackdeg:{summary.run_key}"))
-    with atomic_file(path) as tmp:
-        rec.save(tmp, default_blueprint=_blueprint(summary, tracks, scan, hotspot_ids, names))
-        rec.set_log_time_enabled(False)  # no wall-clock timeline: the file depends on its inputs only
-        rec.set_log_tick_enabled(False)
-        rec.send_recording_name(f"trackdeg run {summary.run_id}")
-        rec.send_recording_start_time_nanos(summary.t0_ns)
-        rec.log("run/summary", rr.TextDocument(_summary_markdown(summary), media_type="text/markdown"), static=True)
-        out = ChunkWriter(rec)
-        _log_tracks(out, tracks, names)
-        _log_hotspots(out, evaluations, hotspot_ids, scan)
-        out.flush()
-        rec.flush()
-        rec.disconnect()
-    return Path(path)
+    recording_id = uuid.uuid5(uuid.NAMESPACE_URL, f"trackdeg:{summary.run_key}")
+    main = Path(path)
+    groups = hotspot_groups(evaluations, scan, hotspot_ids)
+    pending = next(groups, None)
+    bars = BarValues()
+    written: list[Path] = []
+    try:
+        part = 1
+        while part == 1 or pending is not None:
+            target = main if part == 1 else rrd_part_path(main, part)
+            rec = rr.RecordingStream(RERUN_APP_ID, recording_id=recording_id)
+            with atomic_file(target) as tmp:
+                blueprint = _blueprint(summary, tracks, scan, hotspot_ids, names) if part == 1 else None
+                rec.save(tmp, default_blueprint=blueprint)
+                rec.set_log_time_enabled(False)  # no wall-clock timeline: the file depends on its inputs only
+                rec.set_log_tick_enabled(False)
+                rec.send_recording_name(f"trackdeg run {summary.run_id}")
+                rec.send_recording_start_time_nanos(summary.t0_ns)
+                out = ChunkWriter(rec)
+                if part == 1:
+                    rec.log("run/summary", rr.TextDocument(_summary_markdown(summary), media_type="text/markdown"),
+                            static=True)
+                    _log_tracks(out, tracks, names)
+                count = 0
+                while pending is not None and (count == 0 or count + len(pending[1]) <= limit):
+                    _log_hotspot(out, pending[0], pending[1], bars)
+                    count += len(pending[1])
+                    pending = next(groups, None)
+                out.flush()
+                rec.flush()
+                rec.disconnect()
+            del rec, out
+            written.append(target)
+            part += 1
+    except BaseException:
+        for done in written:
+            done.unlink(missing_ok=True)
+        raise
+    return written

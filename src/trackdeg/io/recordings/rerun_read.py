@@ -133,16 +133,30 @@ def _blueprint_views(reader: Any) -> tuple[list[dict[str, str]], str | None]:
     return views, panel
 
 
-def read_rrd(path: str | os.PathLike[str]) -> RrdContents:
+def read_rrd(path: str | os.PathLike[str], *, with_parts: bool = True) -> RrdContents:
     """Read a ``.rrd`` file back (``rerun.chunk.RrdReader``): entity paths, values, timelines, blueprint views.
 
-    Raises :class:`~trackdeg.errors.RecordingError` if the file is missing or not a Rerun recording.
+    With ``with_parts`` (the default) the recording's part files beside it
+    (:func:`~trackdeg.io.recordings.naming.rrd_parts_of`: a run of many evaluations is written
+    in several files) are read too, as the one recording they make.
+
+    Raises :class:`~trackdeg.errors.RecordingError` if a file is missing or not a Rerun
+    recording, or a part belongs to another recording.
     """
+    from trackdeg.io.recordings.naming import rrd_parts_of
+
     reader, recordings = _open_rrd(path)
+    streams = [(reader, recordings[0])]
+    for part in rrd_parts_of(path) if with_parts else []:
+        part_reader, part_recordings = _open_rrd(part)
+        if part_recordings[0].recording_id != recordings[0].recording_id:
+            raise RecordingError(f"{part}: a part of another recording (recording id "
+                                 f"{part_recordings[0].recording_id}, not {recordings[0].recording_id})")
+        streams.append((part_reader, part_recordings[0]))
     parts: dict[str, list[tuple[list[bytes], dict[str, list[Any]]]]] = {}
     static: dict[str, dict[str, Any]] = {}
     timelines: set[str] = set()
-    for chunk in reader.stream(store=recordings[0]):
+    for chunk in (c for r, store in streams for c in r.stream(store=store)):
         entity = chunk.entity_path.lstrip("/")
         if entity.startswith("__"):  # recording properties
             continue
