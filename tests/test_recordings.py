@@ -757,10 +757,12 @@ def test_rrd_parts_failed_write_leaves_no_file(tmp_path: Path, run: dict, monkey
 
 
 def test_rrd_parts_of_matches_only_its_own_parts(tmp_path: Path) -> None:
-    """``<stem>.part-NNN.rrd`` (three digits or more) of this stem, in part order; not another
-    run's, not a temporary file, not a two-digit name."""
+    """``<stem>.part-NNN.rrd`` (the canonical three-digit name of parts 2, 3, ...) of this stem,
+    in part order; not another run's, not a temporary file, not a two- or four-digit spelling of
+    a part number (one file per part), not part 0 or 1 (the first file is the .rrd itself)."""
     for name in ("run-1.part-010.rrd", "run-1.part-002.rrd", "run-1.part-02.rrd", "run-10.part-002.rrd",
-                 ".run-1.part-003.rrd.123.abc.partial", "run-1.part-003.rrd.bak", "run-1.rrd"):
+                 ".run-1.part-003.rrd.123.abc.partial", "run-1.part-003.rrd.bak", "run-1.rrd",
+                 "run-1.part-0002.rrd", "run-1.part-001.rrd", "run-1.part-000.rrd"):
         (tmp_path / name).write_bytes(b"")
     assert rec.rrd_parts_of(tmp_path / "run-1.rrd") == [tmp_path / "run-1.part-002.rrd",
                                                         tmp_path / "run-1.part-010.rrd"]
@@ -822,3 +824,45 @@ def test_publish_recordings_moves_parts_and_drops_stale_ones(tmp_path: Path, run
     assert not stale.exists()
     assert not stage.exists()
     assert _same(read_rrd(published.rrd).temporal, read_rrd(run["rrd"]).temporal)
+
+
+def test_rrd_written_over_a_recording_in_more_parts_drops_its_extra_parts(tmp_path: Path, run: dict,
+                                                                       rrd: rec.RrdContents) -> None:
+    """Writing a recording where one of the same name in more parts lies: its extra parts are
+    removed, so the files read back as the new recording alone (no duplicated rows)."""
+    target = tmp_path / "o.rrd"
+    rec.write_rrd_parts(target, run["summary"], run["tracks"], run["evaluations"], run["ids"], part_evaluations=1)
+    assert len(rec.rrd_parts_of(target)) == 1
+    assert write_rrd(target, run["summary"], run["tracks"], run["evaluations"], run["ids"]) == target
+    assert rec.rrd_parts_of(target) == []
+    assert _same(read_rrd(target).temporal, rrd.temporal)
+
+
+def test_rrd_failed_write_over_a_recording_leaves_it_as_it_was(tmp_path: Path, run: dict,
+                                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    """A write that fails where a recording of the same name lies removes only its own
+    temporary files: the earlier first file and its parts stay, byte for byte."""
+    target = tmp_path / "k.rrd"
+    files = rec.write_rrd_parts(target, run["summary"], run["tracks"], run["evaluations"], run["ids"],
+                                part_evaluations=1)
+    before = {f.name: f.read_bytes() for f in files}
+
+    def fail(*args: object) -> None:
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(rerun_writer, "_log_hotspot", fail)
+    with pytest.raises(RuntimeError, match="disk full"):
+        write_rrd(target, run["summary"], run["tracks"], run["evaluations"], run["ids"])
+    assert {f.name: f.read_bytes() for f in tmp_path.iterdir()} == before
+
+
+def test_replay_refuses_a_part_of_another_recording(tmp_path: Path, run: dict) -> None:
+    """A part file beside the recording with another recording id: exit 2, naming the part."""
+    main = write_rrd(tmp_path / "r.rrd", run["summary"], run["tracks"], run["evaluations"], run["ids"])
+    write_rrd(tmp_path / "r.part-002.rrd", replace(run["summary"], run_key="q" * 64), run["tracks"][:1], [], {})
+    result = runner.invoke(app, ["replay", "--print", str(main)])
+    assert result.exit_code == 2
+    assert "r.part-002.rrd" in result.output
+    assert "another recording" in result.output
+    with pytest.raises(RecordingError, match="another recording"):
+        rec.check_rrd_set(main)

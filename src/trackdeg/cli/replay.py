@@ -76,13 +76,11 @@ def replay(
     """Open a run's Rerun recording in the viewer (where a display exists), else say how to open it."""
     from trackdeg.cli.ingest import check_input_files, printable
     from trackdeg.errors import RecordingError
-    from trackdeg.io.recordings import check_rrd, rrd_parts_of
+    from trackdeg.io.recordings import check_rrd_set
 
     check_input_files(recording)
-    parts = rrd_parts_of(recording)  # a large run's recording continues in part files beside it
-    try:
-        for f in (recording, *parts):
-            check_rrd(f)
+    try:  # a large run's recording continues in part files beside it, of the same recording id
+        parts = check_rrd_set(recording)[1:]
     except RecordingError as err:
         raise fail(printable(err)) from err
     if print_only or not has_display():

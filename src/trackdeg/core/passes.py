@@ -368,7 +368,7 @@ def _reference_preconditioner(op: ThetaIntegral, dg: np.ndarray, speed: float) -
     pinned = ~lay.mask | (lay.members == lay.nt)  # pads and n = 0: identity rows and columns
     sym = np.where(pinned[:, :, None] | pinned[:, None, :], 0.0, sym)
     sym[:, ia, ia] = np.where(pinned, 1.0, sym[:, ia, ia])
-    inverse: np.ndarray = np.linalg.inv(sym)
+    inverse: np.ndarray = np.linalg.inv(sym)  # LinAlgError where a block is singular: the caller solves directly
     return inverse
 
 
@@ -425,7 +425,10 @@ def contact_force_iterative(op: ThetaIntegral, n: np.ndarray, wheel: Wheel, spee
         out: np.ndarray = theta(embed(z))[0, nz] / speed + dg * z
         return out
 
-    inverse = _reference_preconditioner(op, dg, speed)
+    try:
+        inverse = _reference_preconditioner(op, dg, speed)
+    except np.linalg.LinAlgError:
+        return None
     lay = op.kern.lay
     gather = np.maximum(lay.members, 0)
 

@@ -547,15 +547,17 @@ def staging_dir_for(out_dir: str | Path, run_key: str) -> Path:
 
 def publish_recordings(paths: RecordingPaths, out_dir: str | Path) -> RecordingPaths:
     """Move the staged recordings into ``out_dir`` (:func:`trackdeg.pipeline.outdir.publish`:
-    flushed, then renamed within ``out_dir``'s file system; the Rerun recording's part files
-    before its first file, which is renamed last), remove part files of an earlier recording
-    of the same name that this one does not have, and remove the staging folder."""
+    flushed, then renamed within ``out_dir``'s file system): the Rerun recording's part files
+    first, then the part files of an earlier recording of the same name that this one does
+    not have are removed, then the MCAP file and the Rerun recording's first file (last); the
+    staging folder is removed."""
     from trackdeg.io.recordings import rrd_parts_of
 
-    moved = outdir.publish([*paths.rrd_parts, paths.mcap, paths.rrd], out_dir)
-    parts, (mcap, rrd) = tuple(moved[:-2]), moved[-2:]
-    for stale in set(rrd_parts_of(rrd)) - set(parts):
+    parts = tuple(outdir.publish(list(paths.rrd_parts), out_dir)) if paths.rrd_parts else ()
+    # before the first file appears: a reader that finds it finds exactly its parts
+    for stale in set(rrd_parts_of(Path(out_dir).absolute() / paths.rrd.name)) - set(parts):
         stale.unlink(missing_ok=True)
+    mcap, rrd = outdir.publish([paths.mcap, paths.rrd], out_dir)
     shutil.rmtree(paths.mcap.parent, ignore_errors=True)
     return RecordingPaths(mcap, rrd, parts)
 

@@ -73,7 +73,7 @@ from trackdeg.io.recordings.rerun import (
     write_rrd,
     write_rrd_parts,
 )
-from trackdeg.io.recordings.rerun_read import RrdContents, check_rrd, read_rrd
+from trackdeg.io.recordings.rerun_read import RrdContents, check_rrd, check_rrd_set, read_rrd
 
 __all__ = [
     "BLUEPRINT_MAX_HOTSPOTS",
@@ -95,6 +95,7 @@ __all__ = [
     "atomic_file",
     "check_evaluations",
     "check_rrd",
+    "check_rrd_set",
     "decimate_indices",
     "dissipation_message",
     "evaluation_group",

@@ -12,14 +12,21 @@ from contextlib import contextmanager
 from pathlib import Path
 
 
+def temporary_name(path: str | os.PathLike[str]) -> Path:
+    """A fresh hidden temporary name beside ``path`` (``.<name>.<pid>.<random>.partial``), its
+    folder created if needed: written there, the file is renamed to ``path`` when complete."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.partial")
+
+
 @contextmanager
 def atomic_file(path: str | os.PathLike[str]) -> Iterator[Path]:
     """A temporary path beside ``path`` to write into; renamed to ``path`` when the block ends
     normally, removed when it raises (so ``path`` never holds a partial file). The folder of
     ``path`` is created if needed."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.partial")
+    tmp = temporary_name(path)
     try:
         yield tmp
         tmp.replace(path)

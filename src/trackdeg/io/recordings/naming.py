@@ -169,6 +169,7 @@ def rrd_parts_of(rrd: str | os.PathLike[str]) -> list[Path]:
     found = []
     for candidate in path.parent.glob(f"{glob.escape(path.stem)}.part-*.rrd"):
         m = RRD_PART_PATTERN.search(candidate.name)
-        if m and candidate.name == f"{path.stem}.part-{m.group(1)}.rrd":
+        # only the canonical name of its number (part-002, not part-0002: one file per part)
+        if m and int(m.group(1)) >= 2 and candidate.name == rrd_part_path(path, int(m.group(1))).name:
             found.append((int(m.group(1)), candidate))
     return [c for _, c in sorted(found)]

@@ -35,8 +35,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from trackdeg.io.recordings.files import atomic_file
-from trackdeg.io.recordings.naming import RecordingNames, rrd_part_path
+from trackdeg.io.recordings.files import temporary_name
+from trackdeg.io.recordings.naming import RecordingNames, rrd_part_path, rrd_parts_of
 from trackdeg.io.recordings.records import (
     EvaluationScan,
     RunSummary,
@@ -279,8 +279,11 @@ def write_rrd_parts(
     ``hotspot_ids`` maps each evaluation's ``section_key`` to the store's hotspot id (the
     ``<id>`` of ``hotspots/<id>/...``). Fully offline (``RecordingStream.save``); the recording
     id is derived from ``run_key``, so a re-run of the same inputs gives the same recording id
-    and the same files. Each file is written under a temporary name and renamed when complete;
-    if any fails, the files already written are removed. Raises
+    and the same files. Every file is written under a temporary name beside its final one; when
+    all are complete the parts are renamed into place, part files of an earlier recording of
+    this name that this one does not have are removed, and the first file is renamed last. If
+    any fails, only the temporary files are removed: an earlier recording of this name stays as
+    it was. Raises
     :class:`~trackdeg.errors.RecordingError` for evaluations the layout cannot hold
     (:func:`~trackdeg.io.recordings.records.check_evaluations`).
 
@@ -301,37 +304,45 @@ def write_rrd_parts(
     groups = hotspot_groups(evaluations, scan, hotspot_ids)
     pending = next(groups, None)
     bars = BarValues()
-    written: list[Path] = []
+    staged: list[tuple[Path, Path]] = []  # (temporary file, final name), in part order
     try:
         part = 1
         while part == 1 or pending is not None:
             target = main if part == 1 else rrd_part_path(main, part)
+            tmp = temporary_name(target)
+            staged.append((tmp, target))
             rec = rr.RecordingStream(RERUN_APP_ID, recording_id=recording_id)
-            with atomic_file(target) as tmp:
-                blueprint = _blueprint(summary, tracks, scan, hotspot_ids, names) if part == 1 else None
-                rec.save(tmp, default_blueprint=blueprint)
-                rec.set_log_time_enabled(False)  # no wall-clock timeline: the file depends on its inputs only
-                rec.set_log_tick_enabled(False)
-                rec.send_recording_name(f"trackdeg run {summary.run_id}")
-                rec.send_recording_start_time_nanos(summary.t0_ns)
-                out = ChunkWriter(rec)
-                if part == 1:
-                    rec.log("run/summary", rr.TextDocument(_summary_markdown(summary), media_type="text/markdown"),
-                            static=True)
-                    _log_tracks(out, tracks, names)
-                count = 0
-                while pending is not None and (count == 0 or count + len(pending[1]) <= limit):
-                    _log_hotspot(out, pending[0], pending[1], bars)
-                    count += len(pending[1])
-                    pending = next(groups, None)
-                out.flush()
-                rec.flush()
-                rec.disconnect()
-            del rec, out
-            written.append(target)
+            blueprint = _blueprint(summary, tracks, scan, hotspot_ids, names) if part == 1 else None
+            rec.save(tmp, default_blueprint=blueprint)
+            rec.set_log_time_enabled(False)  # no wall-clock timeline: the file depends on its inputs only
+            rec.set_log_tick_enabled(False)
+            rec.send_recording_name(f"trackdeg run {summary.run_id}")
+            rec.send_recording_start_time_nanos(summary.t0_ns)
+            out = ChunkWriter(rec)
+            if part == 1:
+                rec.log("run/summary", rr.TextDocument(_summary_markdown(summary), media_type="text/markdown"),
+                        static=True)
+                _log_tracks(out, tracks, names)
+            count = 0
+            while pending is not None and (count == 0 or count + len(pending[1]) <= limit):
+                _log_hotspot(out, pending[0], pending[1], bars)
+                count += len(pending[1])
+                pending = next(groups, None)
+            out.flush()
+            rec.flush()
+            rec.disconnect()
+            del rec, out  # the part's sink and its manifest go now
             part += 1
     except BaseException:
-        for done in written:
-            done.unlink(missing_ok=True)
+        for tmp, _ in staged:
+            tmp.unlink(missing_ok=True)
         raise
+    # publish: the parts, then the stale parts of an earlier recording of this name go, the
+    # first file last (a reader that finds the first file finds exactly its parts)
+    for tmp, target in staged[1:]:
+        tmp.replace(target)
+    written = [target for _, target in staged]
+    for stale in set(rrd_parts_of(main)) - set(written):
+        stale.unlink(missing_ok=True)
+    staged[0][0].replace(main)
     return written

@@ -190,6 +190,24 @@ def read_rrd(path: str | os.PathLike[str], *, with_parts: bool = True) -> RrdCon
     )
 
 
+def check_rrd_set(path: str | os.PathLike[str]) -> list[Path]:
+    """The files of the Rerun recording ``path``: ``path`` and its part files beside it
+    (:func:`~trackdeg.io.recordings.naming.rrd_parts_of`), each checked to be a Rerun recording
+    of the same recording id as ``path``; raises :class:`~trackdeg.errors.RecordingError`
+    otherwise."""
+    from trackdeg.io.recordings.naming import rrd_parts_of
+
+    _, recordings = _open_rrd(path)
+    files = [Path(path)]
+    for part in rrd_parts_of(path):
+        _, part_recordings = _open_rrd(part)
+        if part_recordings[0].recording_id != recordings[0].recording_id:
+            raise RecordingError(f"{part}: a part of another recording (recording id "
+                                 f"{part_recordings[0].recording_id}, not {recordings[0].recording_id})")
+        files.append(part)
+    return files
+
+
 def check_rrd(path: str | os.PathLike[str]) -> int:
     """The number of recording stores in a ``.rrd`` file; raises
     :class:`~trackdeg.errors.RecordingError` if it is not one."""
