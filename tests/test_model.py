@@ -541,3 +541,64 @@ def test_node_cache_keeps_exactly_the_undiscarded_nodes() -> None:
         cache.add(part(final))
         with pytest.raises(SolverInvariantError):
             cache.parts_of(wrong)
+
+
+@pytest.mark.parametrize("name", ["uniform", "single", "multi", "even", "many", "wide", "measured", "measured_even"])
+def test_bounded_and_chunked_passes_equal_the_cached_pass(name: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A pass whose rounds are prepared in chunks of a few nodes, and a *bounded* pass (its node
+    cache over budget from the first chunk: the final rule's data recomputed chunk by chunk for
+    theta(0), the reference class and the energy's first round), give the default pass's
+    numbers: the same quadrature nodes, E_i, F_m and the uniform-track energy to rounding, on
+    every kernel path."""
+    track = CASES[name]()
+    default = solve_pass(track, WHEEL, 140 * KMH, 2, SolverSettings(), with_uniform=True)
+    monkeypatch.setattr(StructuredKernel, "INTEGRAL_CHUNK_WORDS", 2**12)  # a few nodes per chunk
+    chunked = solve_pass(track, WHEEL, 140 * KMH, 2, SolverSettings(), with_uniform=True)
+    monkeypatch.setattr(NodeCache, "MAX_BYTES", 1)
+    bounded = solve_pass(track, WHEEL, 140 * KMH, 2, SolverSettings(), with_uniform=True)
+    assert bounded.theta0 is not None  # formed: the iterative solve needs the kept data
+    for p in (chunked, bounded):
+        np.testing.assert_array_equal(p.quad_theta.omega, default.quad_theta.omega)
+        np.testing.assert_array_equal(p.quad_energy.omega, default.quad_energy.omega)
+        np.testing.assert_allclose(p.energy, default.energy, rtol=1e-12)
+        np.testing.assert_allclose(p.F, default.F, rtol=0, atol=1e-12 * np.abs(default.F).max())
+        if default.uniform_energy is not None:
+            assert p.uniform_energy == pytest.approx(default.uniform_energy, rel=1e-12)
+
+
+def test_node_cache_rounds_in_several_parts_and_its_byte_budget() -> None:
+    """A round added as several parts is discarded across them by position (the newest parts
+    whose sizes make the round's length); a cache over its byte budget drops everything,
+    ignores what follows and hands back None."""
+    def part(om: np.ndarray) -> dict[str, np.ndarray]:
+        return {"omega": om, "value": 3.0 * om}
+
+    cache = NodeCache()
+    old = np.arange(10.0)
+    cache.add(part(old))
+    cache.discard(np.zeros(10, dtype=bool))
+    new = np.arange(100.0, 112.0)
+    for chunk in (new[:5], new[5:9], new[9:]):  # one round in three parts
+        cache.add(part(chunk))
+    split = np.zeros(12, dtype=bool)
+    split[[0, 1, 2, 3, 4, 7]] = True  # all of the first part, one of the second
+    cache.discard(split)
+    final = np.concatenate([old, new[~split]])
+    got = cache.parts_of(final)
+    assert got is not None
+    seen = np.concatenate([pos for pos, _ in got])
+    np.testing.assert_array_equal(np.sort(seen), np.arange(final.size))
+    for pos, prep in got:
+        np.testing.assert_array_equal(prep["value"], 3.0 * final[pos])
+    cache = NodeCache()
+    cache.add(part(old))
+    with pytest.raises(SolverInvariantError):
+        cache.discard(np.zeros(7, dtype=bool))  # no run of newest parts is 7 long
+    small = NodeCache(max_bytes=200)
+    small.add(part(old))  # 160 bytes: kept
+    assert not small.overflowed
+    small.add(part(new))  # over the budget: everything dropped
+    assert small.overflowed
+    small.add(part(old))
+    small.discard(np.ones(10, dtype=bool))
+    assert small.parts_of(old) is None

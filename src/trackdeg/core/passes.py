@@ -19,6 +19,7 @@ References
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,14 +27,15 @@ import numpy as np
 from trackdeg.core import quadrature as quad
 from trackdeg.core.dynamics import sleeper_transfer
 from trackdeg.core.kernels import DenseKernel, Kernel, Method, harmonic_count, select_prepared
+from trackdeg.core.node_cache import NodeCache, nodes_per_chunk
 from trackdeg.core.params import Track, Wheel
 from trackdeg.core.solution import SolverSettings
 from trackdeg.core.structured_kernel import StructuredKernel, ThetaIntegral, apply_reference_class, reference_class
-from trackdeg.errors import ParameterError, SolverInvariantError
+from trackdeg.errors import ParameterError
 
 __all__ = ["ITERATIVE_MIN_HARMONICS", "ITERATIVE_MIN_WORK", "PANEL_RATIO", "PANEL_STEP", "NodeCache", "Pass",
            "contact_force", "contact_force_iterative", "cutoff_frequency", "initial_panels", "make_kernel",
-           "sleeper_harmonics_of", "solve_pass", "solves_iteratively"]
+           "nodes_per_chunk", "sleeper_harmonics_of", "solve_pass", "solves_iteratively"]
 
 
 def make_kernel(track: Track, nt: int, speed: float | None, method: Method) -> Kernel:
@@ -110,100 +112,7 @@ def initial_panels(fmap: quad.FrequencyMap, speed: float, track: Track, nt: int)
     return np.stack([tau[:-1], tau[1:]], axis=1)
 
 
-class NodeCache:
-    """The prepared kernel data of the nodes an adaptive rule may still keep.
-
-    :func:`trackdeg.core.quadrature.adaptive` evaluates the integrand once per round (one part
-    here per call) and then says which of that round's nodes it abandoned (those of the panels it
-    split); they are dropped at once, so a pass holds the data of (about) its final rule's nodes,
-    once, and never a gathered copy of them: the theta(0) integral and the first round of the
-    energy integral run part by part (:meth:`parts_of`). Nodes are told apart by position, not by
-    value: two panels may share a node's omega.
-    """
-
-    #: A part is compacted (its live nodes copied out) once this fraction of it is dead [-].
-    COMPACT_AT = 0.25
-
-    def __init__(self) -> None:
-        self._parts: list[dict[str, np.ndarray]] = []
-        self._alive: list[np.ndarray] = []
-
-    def add(self, prep: dict[str, np.ndarray]) -> None:
-        """Keep the prepared data of one integrand call.
-
-        Parameters
-        ----------
-        prep : dict
-            Per-node arrays with the nodes on axis 0 (``Kernel.prepare``), the nodes [rad/s]
-            under ``"omega"``.
-        """
-        self._parts.append(prep)
-        self._alive.append(np.ones(prep["omega"].size, dtype=bool))
-
-    def discard(self, split: np.ndarray) -> None:
-        """Forget the nodes of the newest part where ``split`` is True.
-
-        Parameters
-        ----------
-        split : ndarray
-            Boolean, one per node of the newest part (the last :meth:`add`): the nodes the
-            adaptive rule abandoned in that round.
-        """
-        if not self._parts:
-            return
-        alive = self._alive[-1]
-        alive &= ~np.asarray(split, dtype=bool)
-        n = int(alive.sum())
-        if n == 0:
-            self._parts.pop()
-            self._alive.pop()
-        elif n <= (1.0 - self.COMPACT_AT) * alive.size:
-            self._parts[-1] = {k: v[alive] for k, v in self._parts[-1].items()}
-            self._alive[-1] = np.ones(n, dtype=bool)
-
-    def parts_of(self, omega: np.ndarray) -> list[tuple[np.ndarray, dict[str, np.ndarray]]]:
-        """The kept data, part by part, with each kept node's position in the final rule.
-
-        Nodes of equal omega (two panels sharing an end point's node) are matched in order; the
-        prepared data of a node depend on its omega only. Each part is replaced by its kept
-        nodes' copy as it goes (the original freed at once), and the cache is left empty.
-
-        Parameters
-        ----------
-        omega : ndarray
-            (K,) the final rule's nodes [rad/s].
-
-        Returns
-        -------
-        list of (ndarray, dict)
-            Per part: the positions in ``omega`` of its kept nodes (each position in exactly one
-            part, once), and its data of those nodes.
-
-        Raises
-        ------
-        SolverInvariantError
-            The kept nodes are not exactly ``omega`` (as a multiset): a solver defect.
-        """
-        subs: list[dict[str, np.ndarray]] = []
-        while self._parts:
-            part, alive = self._parts.pop(0), self._alive.pop(0)
-            subs.append(part if alive.all() else {k: v[alive] for k, v in part.items()})
-            del part
-        kept = np.concatenate([sub["omega"] for sub in subs]) if subs else np.zeros(0)
-        if kept.size != omega.size:
-            raise SolverInvariantError(f"the kernel cache holds {kept.size} quadrature nodes, the final rule "
-                                       f"{omega.size}")
-        by_value_kept = np.argsort(kept, kind="stable")
-        by_value_final = np.argsort(omega, kind="stable")
-        if not np.array_equal(kept[by_value_kept], omega[by_value_final]):
-            raise SolverInvariantError("a kept quadrature node is not in the final rule")
-        position = np.empty(kept.size, dtype=np.int64)
-        position[by_value_kept] = by_value_final
-        bounds = np.cumsum([0] + [sub["omega"].size for sub in subs])
-        return [(position[lo:hi], sub) for lo, hi, sub in zip(bounds[:-1], bounds[1:], subs, strict=True)]
-
-
-def _theta_integral(kern: Kernel, parts: list[tuple[np.ndarray, dict[str, np.ndarray]]],
+def _theta_integral(kern: Kernel, parts: Iterable[tuple[np.ndarray, dict[str, np.ndarray]]],
                     weight: np.ndarray) -> np.ndarray:
     """sum_k w_k Theta(omega_k) [m/N * rad/s] over the final rule's nodes, part by part (the
     integral is linear in the nodes; :meth:`Kernel.integral` per part)."""
@@ -213,7 +122,7 @@ def _theta_integral(kern: Kernel, parts: list[tuple[np.ndarray, dict[str, np.nda
     return A
 
 
-def _reference_class_integral(parts: list[tuple[np.ndarray, dict[str, np.ndarray]]], weight: np.ndarray,
+def _reference_class_integral(parts: Iterable[tuple[np.ndarray, dict[str, np.ndarray]]], weight: np.ndarray,
                               b0: int) -> np.ndarray:
     """sum_k w_k Theta_u,k over residue class 0 (b0, b0) [m/N * rad/s]: the uniform track of the
     reference support, -w g D y_a y_c off the diagonal and w diag on it, part by part."""
@@ -518,39 +427,65 @@ def solve_pass(
     probe = np.zeros(M, dtype=complex)
     probe[nt] = 1.0
     cache = NodeCache()
+    step = nodes_per_chunk(kern)
 
     def f_probe(om: np.ndarray) -> np.ndarray:
-        prep = kern.prepare(om, om / speed)
-        cache.add(prep)
-        return kern.monitor(prep, probe)
+        out = np.empty((om.size, 2 * M), dtype=complex)
+        for lo in range(0, om.size, step):  # the round's nodes in chunks, each kept as a part
+            sl = slice(lo, lo + step)
+            prep = kern.prepare(om[sl], om[sl] / speed)
+            cache.add(prep)
+            out[sl] = kern.monitor(prep, probe)
+            del prep
+        return out
 
     _, q1, ok1 = quad.adaptive(f_probe, panels, fmap, rtol, per_component=False, max_panels=max_panels,
                                discard=cache.discard)
     parts = cache.parts_of(q1.omega)  # the final rule's data, part by part (no gathered copy)
+    # parts is None in a bounded pass (the cache overflowed): the final rule's data are
+    # recomputed chunk by chunk
+    K1 = q1.omega.size
+
+    def recomputed(for_integral: bool = True) -> Iterator[tuple[np.ndarray, dict[str, np.ndarray]]]:
+        for lo in range(0, K1, step):
+            pos = np.arange(lo, min(K1, lo + step))
+            yield pos, kern.prepare(q1.omega[pos], q1.omega[pos] / speed, for_integral=for_integral)
+
+    uni = with_uniform and isinstance(kern, StructuredKernel) and N > 1
+    lay = kern.lay
+    b0 = int(lay.mask[0].sum())
 
     # --- contact force harmonics, Eqs. 36-40: iteratively where theta(0) is large, else formed
     solved = None
     theta0: np.ndarray | None = None
-    if isinstance(kern, StructuredKernel) and solves_iteratively(kern):
+    A0: np.ndarray | None = None
+    if parts is not None and isinstance(kern, StructuredKernel) and solves_iteratively(kern):
         op = ThetaIntegral(kern, [(prep, q1.weight[pos]) for pos, prep in parts])
         solved = contact_force_iterative(op, n, wheel, speed, Omega)
         del op  # it holds the parts' arrays: the energy pass frees them part by part
     if solved is not None:
         F, theta0_F, _ = solved
     else:
-        A = _theta_integral(kern, parts, q1.weight)
+        if parts is not None:
+            A = _theta_integral(kern, parts, q1.weight)
+        else:  # one recomputation serves theta(0) and the reference class's integral
+            A = np.zeros((M, M), dtype=complex)
+            A0 = np.zeros((b0, b0), dtype=complex) if uni else None
+            for pos, prep in recomputed():
+                A += kern.integral(prep, q1.weight[pos])
+                if A0 is not None:
+                    A0 += _reference_class_integral([(pos, prep)], q1.weight, b0)
+                del prep
         # Theta(-omega) = P conj(Theta(omega)) P, P flips m -> -m  (real-signal symmetry)
         theta0 = (A + np.conj(A[::-1, ::-1])) / (2.0 * np.pi)
         del A
         F = contact_force(theta0, n, wheel, speed, Omega)
         theta0_F = complex(theta0[nt, :] @ F)
     static_deflection = float(np.real(-theta0_F / speed))
-    uni = with_uniform and isinstance(kern, StructuredKernel) and N > 1
     if uni:
-        lay = kern.lay
-        b0 = int(lay.mask[0].sum())
         pos0 = lay.members[0][:b0]  # harmonics n = 0 mod N, ascending
-        A0 = _reference_class_integral(parts, q1.weight, b0)
+        if A0 is None:
+            A0 = _reference_class_integral(parts if parts is not None else recomputed(), q1.weight, b0)
         theta_u = (A0 + np.conj(A0[::-1, ::-1])) / (2.0 * np.pi)
         F_u = contact_force(theta_u, n[pos0], wheel, speed, Omega)
         ref = kern.ref_arrays
@@ -567,18 +502,35 @@ def solve_pass(
         wb_u = -apply_reference_class(*reference_class(prep, b0), F_u).sum(axis=1) / speed if uni else None
         return wb, wb_u
 
+    Chunks = Iterable[tuple[np.ndarray, dict[str, np.ndarray]]]
+
+    def rails(chunks: Chunks, size: int) -> tuple[np.ndarray, np.ndarray | None]:
+        wb = np.empty((size, N), dtype=complex)
+        wb_u = np.empty(size, dtype=complex) if uni else None
+        for pos, prep in chunks:
+            wb[pos], u = rail_at(prep)
+            if wb_u is not None:
+                wb_u[pos] = u
+            del prep
+        return wb, wb_u
+
+    def prepared(om: np.ndarray) -> Iterator[tuple[np.ndarray, dict[str, np.ndarray]]]:
+        for lo in range(0, om.size, step):
+            pos = np.arange(lo, min(om.size, lo + step))
+            yield pos, kern.prepare(om[pos], om[pos] / speed, for_integral=False)
+
+    def popped(kept: list[tuple[np.ndarray, dict[str, np.ndarray]]]) -> Chunks:
+        while kept:  # each part freed once used: no later round is at these nodes
+            yield kept.pop()
+
+    first_round = [True]
+
     def f_energy(om: np.ndarray) -> np.ndarray:
-        if parts and np.array_equal(om, q1.omega):  # the first round: theta(0)'s nodes, part by part
-            wb = np.empty((om.size, N), dtype=complex)
-            wb_u = np.empty(om.size, dtype=complex) if uni else None
-            while parts:  # each part freed once used: no later round is at these nodes
-                pos, prep = parts.pop()
-                wb[pos], u = rail_at(prep)
-                if wb_u is not None:
-                    wb_u[pos] = u
-                del prep
+        if first_round[0] and np.array_equal(om, q1.omega):  # the first round: theta(0)'s nodes, part by part
+            first_round[0] = False
+            wb, wb_u = rails(popped(parts) if parts is not None else recomputed(for_integral=False), om.size)
         else:
-            wb, wb_u = rail_at(kern.prepare(om, om / speed, for_integral=False))
+            wb, wb_u = rails(prepared(om), om.size)
         spectra.append({"omega": om, "wb": wb})
         T = sleeper_transfer(pk, pc, ms, bk, bc, om[:, None])
         vs = 1j * om[:, None] * T * wb
