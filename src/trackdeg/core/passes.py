@@ -34,8 +34,8 @@ from trackdeg.core.structured_kernel import StructuredKernel, ThetaIntegral, app
 from trackdeg.errors import ParameterError
 
 __all__ = ["ITERATIVE_MIN_HARMONICS", "ITERATIVE_MIN_WORK", "PANEL_RATIO", "PANEL_STEP", "NodeCache", "Pass",
-           "contact_force", "contact_force_iterative", "cutoff_frequency", "initial_panels", "make_kernel",
-           "nodes_per_chunk", "sleeper_harmonics_of", "solve_pass", "solves_iteratively"]
+           "contact_diagonal", "contact_force", "contact_force_iterative", "cutoff_frequency", "initial_panels",
+           "make_kernel", "nodes_per_chunk", "sleeper_harmonics_of", "solve_pass", "solves_iteratively"]
 
 
 def make_kernel(track: Track, nt: int, speed: float | None, method: Method) -> Kernel:
@@ -112,16 +112,6 @@ def initial_panels(fmap: quad.FrequencyMap, speed: float, track: Track, nt: int)
     return np.stack([tau[:-1], tau[1:]], axis=1)
 
 
-def _theta_integral(kern: Kernel, parts: Iterable[tuple[np.ndarray, dict[str, np.ndarray]]],
-                    weight: np.ndarray) -> np.ndarray:
-    """sum_k w_k Theta(omega_k) [m/N * rad/s] over the final rule's nodes, part by part (the
-    integral is linear in the nodes; :meth:`Kernel.integral` per part)."""
-    A = np.zeros((kern.M, kern.M), dtype=complex)
-    for pos, prep in parts:
-        A += kern.integral(prep, weight[pos])
-    return A
-
-
 def _reference_class_integral(parts: Iterable[tuple[np.ndarray, dict[str, np.ndarray]]], weight: np.ndarray,
                               b0: int) -> np.ndarray:
     """sum_k w_k Theta_u,k over residue class 0 (b0, b0) [m/N * rad/s]: the uniform track of the
@@ -186,6 +176,14 @@ class Pass:
         return sleeper_harmonics_of(int(self.energy.size), self.nt)
 
 
+def contact_diagonal(m: np.ndarray, wheel: Wheel, Omega: float) -> np.ndarray:
+    """The diagonal of the contact-force system H beside theta(0)/v (Eqs. 36-40), for the
+    harmonics ``m`` != 0: 1/k_H - 1/(m_w (m Omega)^2) [m/N] (the Hertz spring's compliance, the
+    wheel mass's inertia at m Omega)."""
+    out: np.ndarray = 1.0 / wheel.contact_stiffness - 1.0 / (wheel.unsprung_mass * (m.astype(float) * Omega) ** 2)
+    return out
+
+
 def contact_force(theta0: np.ndarray, n: np.ndarray, wheel: Wheel, speed: float, Omega: float) -> np.ndarray:
     """Contact-force harmonics F_m [N] from theta(0) over the harmonics ``n`` (Eqs. 36-40):
     H f = (Q/v) theta*, h_mn = theta_mn(0)/v + delta_mn (1/k_H - 1/(m_w (m Omega)^2)), F_0 = -Q.
@@ -210,9 +208,8 @@ def contact_force(theta0: np.ndarray, n: np.ndarray, wheel: Wheel, speed: float,
     """
     Q = wheel.static_load
     nz = n != 0
-    m_nz = n[nz].astype(float)
     H = theta0[np.ix_(nz, nz)] / speed
-    H[np.diag_indices_from(H)] += 1.0 / wheel.contact_stiffness - 1.0 / (wheel.unsprung_mass * (m_nz * Omega) ** 2)
+    H[np.diag_indices_from(H)] += contact_diagonal(n[nz], wheel, Omega)
     F = np.empty(n.size, dtype=complex)
     zero = int(np.flatnonzero(~nz)[0])
     F[nz] = np.linalg.solve(H, (Q / speed) * theta0[nz, zero])
@@ -294,14 +291,8 @@ def contact_force_iterative(op: ThetaIntegral, n: np.ndarray, wheel: Wheel, spee
     ----------
     op : ThetaIntegral
         A = sum_k w_k Theta(omega_k) over theta(0)'s final rule [m/N rad/s].
-    n : ndarray
-        (M,) harmonic numbers, including 0.
-    wheel : Wheel
-        The wheel.
-    speed : float
-        v [m/s].
-    Omega : float
-        2 pi v / l* [rad/s].
+    n, wheel, speed, Omega
+        As for :func:`contact_force`.
 
     Returns
     -------
@@ -316,7 +307,7 @@ def contact_force_iterative(op: ThetaIntegral, n: np.ndarray, wheel: Wheel, spee
     zero = int(np.flatnonzero(n == 0)[0])
     nz = n != 0
     Q = wheel.static_load
-    dg = 1.0 / wheel.contact_stiffness - 1.0 / (wheel.unsprung_mass * (n[nz].astype(float) * Omega) ** 2)
+    dg = contact_diagonal(n[nz], wheel, Omega)
 
     def theta(X: np.ndarray) -> np.ndarray:
         P = X.shape[0]
@@ -429,28 +420,27 @@ def solve_pass(
     cache = NodeCache()
     step = nodes_per_chunk(kern)
 
+    Chunks = Iterator[tuple[np.ndarray, dict[str, np.ndarray]]]
+
+    def prepared(om: np.ndarray, for_integral: bool = True) -> Chunks:
+        """(positions, Kernel.prepare of those nodes) over ``om`` in chunks of ``step`` nodes."""
+        for lo in range(0, om.size, step):
+            pos = np.arange(lo, min(om.size, lo + step))
+            yield pos, kern.prepare(om[pos], om[pos] / speed, for_integral=for_integral)
+
     def f_probe(om: np.ndarray) -> np.ndarray:
         out = np.empty((om.size, 2 * M), dtype=complex)
-        for lo in range(0, om.size, step):  # the round's nodes in chunks, each kept as a part
-            sl = slice(lo, lo + step)
-            prep = kern.prepare(om[sl], om[sl] / speed)
+        for pos, prep in prepared(om):  # the round's nodes in chunks, each kept as a part
             cache.add(prep)
-            out[sl] = kern.monitor(prep, probe)
+            out[pos] = kern.monitor(prep, probe)
             del prep
         return out
 
     _, q1, ok1 = quad.adaptive(f_probe, panels, fmap, rtol, per_component=False, max_panels=max_panels,
                                discard=cache.discard)
     parts = cache.parts_of(q1.omega)  # the final rule's data, part by part (no gathered copy)
-    # parts is None in a bounded pass (the cache overflowed): the final rule's data are
-    # recomputed chunk by chunk
-    K1 = q1.omega.size
-
-    def recomputed(for_integral: bool = True) -> Iterator[tuple[np.ndarray, dict[str, np.ndarray]]]:
-        for lo in range(0, K1, step):
-            pos = np.arange(lo, min(K1, lo + step))
-            yield pos, kern.prepare(q1.omega[pos], q1.omega[pos] / speed, for_integral=for_integral)
-
+    # parts is None in a bounded pass (the cache overflowed): the final rule's data are then
+    # prepared again, chunk by chunk, where they are needed
     uni = with_uniform and isinstance(kern, StructuredKernel) and N > 1
     lay = kern.lay
     b0 = int(lay.mask[0].sum())
@@ -463,29 +453,26 @@ def solve_pass(
         op = ThetaIntegral(kern, [(prep, q1.weight[pos]) for pos, prep in parts])
         solved = contact_force_iterative(op, n, wheel, speed, Omega)
         del op  # it holds the parts' arrays: the energy pass frees them part by part
+        if solved is not None and uni:
+            A0 = _reference_class_integral(parts, q1.weight, b0)
     if solved is not None:
         F, theta0_F, _ = solved
-    else:
-        if parts is not None:
-            A = _theta_integral(kern, parts, q1.weight)
-        else:  # one recomputation serves theta(0) and the reference class's integral
-            A = np.zeros((M, M), dtype=complex)
-            A0 = np.zeros((b0, b0), dtype=complex) if uni else None
-            for pos, prep in recomputed():
-                A += kern.integral(prep, q1.weight[pos])
-                if A0 is not None:
-                    A0 += _reference_class_integral([(pos, prep)], q1.weight, b0)
-                del prep
+    else:  # theta(0) formed, the reference class's integral in the same sweep over the nodes
+        A = np.zeros((M, M), dtype=complex)
+        A0 = np.zeros((b0, b0), dtype=complex) if uni else None
+        for pos, prep in parts if parts is not None else prepared(q1.omega):
+            A += kern.integral(prep, q1.weight[pos])
+            if A0 is not None:
+                A0 += _reference_class_integral([(pos, prep)], q1.weight, b0)
+            del prep  # a bounded pass's recomputed chunk goes now
         # Theta(-omega) = P conj(Theta(omega)) P, P flips m -> -m  (real-signal symmetry)
         theta0 = (A + np.conj(A[::-1, ::-1])) / (2.0 * np.pi)
         del A
         F = contact_force(theta0, n, wheel, speed, Omega)
         theta0_F = complex(theta0[nt, :] @ F)
     static_deflection = float(np.real(-theta0_F / speed))
-    if uni:
+    if A0 is not None:  # uni
         pos0 = lay.members[0][:b0]  # harmonics n = 0 mod N, ascending
-        if A0 is None:
-            A0 = _reference_class_integral(parts if parts is not None else recomputed(), q1.weight, b0)
         theta_u = (A0 + np.conj(A0[::-1, ::-1])) / (2.0 * np.pi)
         F_u = contact_force(theta_u, n[pos0], wheel, speed, Omega)
         ref = kern.ref_arrays
@@ -502,8 +489,6 @@ def solve_pass(
         wb_u = -apply_reference_class(*reference_class(prep, b0), F_u).sum(axis=1) / speed if uni else None
         return wb, wb_u
 
-    Chunks = Iterable[tuple[np.ndarray, dict[str, np.ndarray]]]
-
     def rails(chunks: Chunks, size: int) -> tuple[np.ndarray, np.ndarray | None]:
         wb = np.empty((size, N), dtype=complex)
         wb_u = np.empty(size, dtype=complex) if uni else None
@@ -514,11 +499,6 @@ def solve_pass(
             del prep
         return wb, wb_u
 
-    def prepared(om: np.ndarray) -> Iterator[tuple[np.ndarray, dict[str, np.ndarray]]]:
-        for lo in range(0, om.size, step):
-            pos = np.arange(lo, min(om.size, lo + step))
-            yield pos, kern.prepare(om[pos], om[pos] / speed, for_integral=False)
-
     def popped(kept: list[tuple[np.ndarray, dict[str, np.ndarray]]]) -> Chunks:
         while kept:  # each part freed once used: no later round is at these nodes
             yield kept.pop()
@@ -528,9 +508,9 @@ def solve_pass(
     def f_energy(om: np.ndarray) -> np.ndarray:
         if first_round[0] and np.array_equal(om, q1.omega):  # the first round: theta(0)'s nodes, part by part
             first_round[0] = False
-            wb, wb_u = rails(popped(parts) if parts is not None else recomputed(for_integral=False), om.size)
+            wb, wb_u = rails(popped(parts) if parts is not None else prepared(om, for_integral=False), om.size)
         else:
-            wb, wb_u = rails(prepared(om), om.size)
+            wb, wb_u = rails(prepared(om, for_integral=False), om.size)
         spectra.append({"omega": om, "wb": wb})
         T = sleeper_transfer(pk, pc, ms, bk, bc, om[:, None])
         vs = 1j * om[:, None] * T * wb

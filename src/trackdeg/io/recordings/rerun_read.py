@@ -143,16 +143,8 @@ def read_rrd(path: str | os.PathLike[str], *, with_parts: bool = True) -> RrdCon
     Raises :class:`~trackdeg.errors.RecordingError` if a file is missing or not a Rerun
     recording, or a part belongs to another recording.
     """
-    from trackdeg.io.recordings.naming import rrd_parts_of
-
-    reader, recordings = _open_rrd(path)
-    streams = [(reader, recordings[0])]
-    for part in rrd_parts_of(path) if with_parts else []:
-        part_reader, part_recordings = _open_rrd(part)
-        if part_recordings[0].recording_id != recordings[0].recording_id:
-            raise RecordingError(f"{part}: a part of another recording (recording id "
-                                 f"{part_recordings[0].recording_id}, not {recordings[0].recording_id})")
-        streams.append((part_reader, part_recordings[0]))
+    streams = [(reader, store) for _, reader, store in _open_rrd_set(path, with_parts=with_parts)]
+    reader, first = streams[0]
     parts: dict[str, list[tuple[list[bytes], dict[str, list[Any]]]]] = {}
     static: dict[str, dict[str, Any]] = {}
     timelines: set[str] = set()
@@ -180,8 +172,8 @@ def read_rrd(path: str | os.PathLike[str], *, with_parts: bool = True) -> RrdCon
         temporal[entity] = {name: [values[i] for i in order] for name, values in merged.items()}
     views, panel = _blueprint_views(reader)
     return RrdContents(
-        application_id=recordings[0].application_id,
-        recording_id=recordings[0].recording_id,
+        application_id=first.application_id,
+        recording_id=first.recording_id,
         temporal=temporal,
         static=static,
         timelines=frozenset(timelines),
@@ -190,22 +182,30 @@ def read_rrd(path: str | os.PathLike[str], *, with_parts: bool = True) -> RrdCon
     )
 
 
+def _open_rrd_set(path: str | os.PathLike[str], *, with_parts: bool = True) -> list[tuple[Path, Any, Any]]:
+    """``(file, RrdReader, its first recording store)`` of ``path`` and (``with_parts``) of its
+    part files beside it (:func:`~trackdeg.io.recordings.naming.rrd_parts_of`), each opened once;
+    :class:`~trackdeg.errors.RecordingError` if one is not a Rerun recording or a part carries
+    another recording id than ``path``."""
+    from trackdeg.io.recordings.naming import rrd_parts_of
+
+    reader, recordings = _open_rrd(path)
+    out = [(Path(path), reader, recordings[0])]
+    for part in rrd_parts_of(path) if with_parts else []:
+        part_reader, part_recordings = _open_rrd(part)
+        if part_recordings[0].recording_id != recordings[0].recording_id:
+            raise RecordingError(f"{part}: a part of another recording (recording id "
+                                 f"{part_recordings[0].recording_id}, not {recordings[0].recording_id})")
+        out.append((part, part_reader, part_recordings[0]))
+    return out
+
+
 def check_rrd_set(path: str | os.PathLike[str]) -> list[Path]:
     """The files of the Rerun recording ``path``: ``path`` and its part files beside it
     (:func:`~trackdeg.io.recordings.naming.rrd_parts_of`), each checked to be a Rerun recording
     of the same recording id as ``path``; raises :class:`~trackdeg.errors.RecordingError`
     otherwise."""
-    from trackdeg.io.recordings.naming import rrd_parts_of
-
-    _, recordings = _open_rrd(path)
-    files = [Path(path)]
-    for part in rrd_parts_of(path):
-        _, part_recordings = _open_rrd(part)
-        if part_recordings[0].recording_id != recordings[0].recording_id:
-            raise RecordingError(f"{part}: a part of another recording (recording id "
-                                 f"{part_recordings[0].recording_id}, not {recordings[0].recording_id})")
-        files.append(part)
-    return files
+    return [f for f, _, _ in _open_rrd_set(path)]
 
 
 def check_rrd(path: str | os.PathLike[str]) -> int:
