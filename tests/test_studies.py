@@ -73,8 +73,13 @@ def parameters() -> tuple[studies.Tables, dict]:
 # ---------------------------------------------------------------- Fig. 3: convergence
 
 
-def test_convergence_settings_of_the_studies_are_converged() -> None:
-    t = _tables("convergence")
+@pytest.fixture(scope="module")
+def convergence() -> studies.Tables:
+    return _tables("convergence")
+
+
+def test_convergence_settings_of_the_studies_are_converged(convergence: studies.Tables) -> None:
+    t = convergence
     k = studies.key_numbers("convergence", t)
     # §3.2 end criterion: E at both ends of the N1 = 7 / N3 = 35 period within 0.5 % of uniform.
     assert k["study_end_deviation"] < studies.END_TOLERANCE
@@ -535,3 +540,138 @@ def test_first_peak() -> None:
     assert s == 120.0
     assert prom > 0
     assert np.isnan(studies.first_peak(v, v)[0])
+
+
+# ---------------------------------------------------------------- flagged points in the figures
+
+#: Per study: (table, x column, y columns) of the panels that draw one point per row of the table.
+PLOTTED_ROWS = {
+    "convergence": [("energy", "offset", ("energy_J",))],
+    "stiffness-ratio": [("measures", "speed_kmh", ("rms_J", "rms_dd_J", "mdd_J", "dd_degraded_J"))],
+    "damping-benchmark": [("measures", "speed_kmh", ("rms_J", "rms_dd_J", "mdd_J", "dd_degraded_J")),
+                          ("uniform", "speed_kmh", ("uniform_energy_J",)), ("damping", "speed_kmh", ("mdd_J",))],
+    "subgrade": [("measures", "speed_kmh", ("rms_J", "mdd_J")), ("damping_ratio", "speed_kmh", ("rms_J", "mdd_J"))],
+    "parameters": [("measures", "speed_kmh", ("rms_J", "mdd_J"))],
+    "degraded-count": [("measures", "n_degraded", ("rms_J", "mdd_J"))],
+}
+
+
+def _drawn(monkeypatch: pytest.MonkeyPatch, name: str, tables: studies.Tables) -> list:
+    """The figures a study's plot function draws (not saved)."""
+    from trackdeg.studies import plots
+
+    figs: list = []
+    monkeypatch.setattr(plots, "save_figure", lambda fig, folder, fname, dpi=72: figs.append(fig) or folder / fname)
+    studies.STUDIES[name].plot(tables, Path())
+    return figs
+
+
+def _crosses(figs: list) -> list[tuple[int, float, float]]:
+    from trackdeg.studies.plots import NOT_CONVERGED_GID
+
+    out = []
+    for fig in figs:
+        for i, ax in enumerate(fig.axes):
+            for line in ax.get_lines():
+                if line.get_gid() == NOT_CONVERGED_GID:
+                    out += [(i, float(x), float(y)) for x, y in zip(line.get_xdata(), line.get_ydata(), strict=True)]
+    return out
+
+
+def _flag_every_third(tables: studies.Tables) -> studies.Tables:
+    out = {k: v.copy() for k, v in tables.items()}
+    for name, df in out.items():
+        if "converged" in df and name not in ("energy", "variants"):
+            df["converged"] = np.arange(len(df)) % 3 != 1
+    if "variants" in out:  # Fig. 3: a variant is one solve, its E_i rows share its verdict
+        v = out["variants"]
+        v["converged"] = np.arange(len(v)) % 2 == 0
+        verdict = dict(zip(v["variant"], v["converged"], strict=True))
+        out["energy"]["converged"] = out["energy"]["variant"].map(verdict)
+    return out
+
+
+@pytest.mark.parametrize("name", list(PLOTTED_ROWS))
+def test_every_study_figure_marks_the_points_that_are_not_converged(
+        name: str, request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> None:
+    import matplotlib.pyplot as plt
+
+    fixture = {"stiffness-ratio": "ratio", "damping-benchmark": "damping", "degraded-count": "count"}.get(name, name)
+    value = request.getfixturevalue(fixture)
+    tables = value[0] if isinstance(value, tuple) else value
+    everything = {k: v.assign(converged=True) if "converged" in v else v for k, v in tables.items()}
+    figs = _drawn(monkeypatch, name, everything)
+    assert not _crosses(figs)  # every solve converged: no cross, no count in the title
+    assert all("not converged" not in (f._suptitle.get_text() if f._suptitle else "") for f in figs)
+    plt.close("all")
+
+    flagged = _flag_every_third(tables)
+    figs = _drawn(monkeypatch, name, flagged)
+    crossed = {(round(x, 9), round(y, 12)) for _, x, y in _crosses(figs)}
+    expected, allowed = set(), set()
+    for table, xcol, ycols in PLOTTED_ROWS[name]:
+        df = flagged[table]
+        for y in ycols:
+            bad = df[~df["converged"]]
+            allowed |= {(round(float(a), 9), round(float(b), 12)) for a, b in zip(bad[xcol], bad[y], strict=True)}
+            if name != "degraded-count":  # its (a)/(b) panels show a few of the speeds
+                expected |= {(round(float(a), 9), round(float(b), 12)) for a, b in zip(bad[xcol], bad[y], strict=True)}
+    assert expected <= crossed  # every flagged row drawn is crossed out ...
+    if name != "degraded-count":
+        assert crossed <= allowed  # ... and nothing else
+    solves = sum(len(flagged[t]) for t in {p[0] for p in PLOTTED_ROWS[name]} if t != "energy")
+    solves += len(flagged["variants"]) if name == "convergence" else 0
+    n_bad = sum(int((~flagged[t]["converged"]).sum()) for t in {p[0] for p in PLOTTED_ROWS[name]} if t != "energy")
+    n_bad += int((~flagged["variants"]["converged"]).sum()) if name == "convergence" else 0
+    assert f"x: {n_bad} of {solves} solves not converged" in figs[0]._suptitle.get_text()
+    plt.close("all")
+
+
+def test_a_saturation_ratio_is_crossed_out_when_either_of_its_solves_is_not_converged(
+        count: tuple[studies.Tables, dict], monkeypatch: pytest.MonkeyPatch) -> None:
+    import matplotlib.pyplot as plt
+
+    t = {k: v.copy() for k, v in count[0].items()}
+    m, s = t["measures"], t["saturation"]
+    m["converged"] = True
+    v_bad = sorted(m["speed_kmh"].unique())[2]
+    m.loc[(m["n_degraded"] == 1) & np.isclose(m["speed_kmh"], v_bad), "converged"] = False  # MDD(1) at one speed
+    figs = _drawn(monkeypatch, "degraded-count", t)
+    panel_c = [(x, y) for i, x, y in _crosses(figs) if i == 2]
+    counts = sorted(m["n_degraded"].unique())
+    row = s[np.isclose(s["speed_kmh"], v_bad)].iloc[0]
+    # every MDD(n)/MDD(1) at that speed is crossed out, and nothing else
+    np.testing.assert_allclose(sorted(panel_c), sorted((v_bad, row[f"mdd_{n}_over_1"]) for n in counts), rtol=1e-12)
+    plt.close("all")
+
+
+def test_design_chart_figures_mark_the_points_that_are_not_converged(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import matplotlib.pyplot as plt
+    import pandas as pd
+
+    rows = [{"speed_kmh": v, "r": r, "kb_MN": kb, "kp_MN": kp, "mdd_J": kb * 1e-3 + kp * 1e-4 + r,
+             "rms_J": 1.0 + kp * 1e-4, "converged": not (kb == 100.0 and kp >= 300.0)}
+            for v in (80.0, 300.0) for r in (0.25, 0.75) for kb in (30.0, 100.0, 200.0) for kp in (30.0, 300.0, 1000.0)]
+    grid = pd.DataFrame(rows)
+    opt = grid.groupby(["speed_kmh", "r", "kb_MN"], as_index=False).first()
+    opt = opt.assign(kp_opt_mdd_MN=30.0, kp_opt_rms_MN=30.0)
+    figs = _drawn(monkeypatch, "design-chart", {"grid": grid, "optimum": opt})
+    contours = figs[1]
+    crossed = sorted((x, y) for _, x, y in _crosses([contours]))
+    # Fig. 10 shows r = 0.75: (k_b 100, k_p 300 and 1000) crossed on each of its 4 panels
+    assert crossed == sorted([(100.0, 300.0), (100.0, 1000.0)] * 4)
+    assert "x: 8 of 36 solves not converged" in contours._suptitle.get_text()
+    surfaces = [line for ax in figs[0].axes for line in ax.get_lines() if line.get_gid() == "not-converged"]
+    assert sum(len(line.get_xdata()) for line in surfaces) == 8  # 2 speeds x 2 r x 2 points, in 3-D
+    plt.close("all")
+    result = studies.DesignResult(140.0, 100.0, 0.5, 30.0, 0.1, 30.0, 1.0,
+                                  grid[(grid["speed_kmh"] == 80.0) & (grid["r"] == 0.25) & (grid["kb_MN"] == 100.0)])
+    from trackdeg.studies.chart import plot_design
+
+    created = []
+    monkeypatch.setattr(plt.Figure, "savefig", lambda fig, path, **kw: created.append(fig))
+    plot_design(result, tmp_path / "design.png")
+    assert sorted(x for _, x, _ in _crosses(created)) == [300.0, 300.0, 1000.0, 1000.0]
+    assert "x: 2 of 3 solves not converged" in created[0]._suptitle.get_text()
+    plt.close("all")

@@ -31,7 +31,7 @@ from trackdeg.studies.cases import (
     run_cases,
     support_with_ballast,
 )
-from trackdeg.studies.plots import pyplot
+from trackdeg.studies.plots import Flags, pyplot
 from trackdeg.units import N_PER_M_PER_MN_PER_M
 
 if TYPE_CHECKING:
@@ -246,14 +246,17 @@ def plot_design(result: DesignResult, path: Path) -> Path:
     plt = pyplot()
     fig, ax = plt.subplots(1, 2, figsize=(9, 3.6), constrained_layout=True)
     c = result.curve
+    flags = Flags(c)
     for a, col, kopt, vmin, label in ((ax[0], "mdd_J", result.kp_opt_mdd_MN, result.mdd_min_J, "MDD"),
                                       (ax[1], "rms_J", result.kp_opt_rms_MN, result.rms_min_J, "RMS")):
         a.semilogx(c["kp_MN"], c[col], "o-", ms=3)
+        flags.frame(a, c, "kp_MN", col, "r")
         a.plot([kopt], [vmin], "r*", ms=12, label=f"optimum {kopt:.0f} MN/m")
         a.set(xlabel="pad stiffness k_p [MN/m]", ylabel=f"{label} [J]")
-        a.legend()
+        flags.key(a)
         a.grid(alpha=0.3)
-    fig.suptitle(f"{result.speed_kmh:g} km/h, k_b = {result.ballast_stiffness_MN:g} MN/m, r = {result.ratio:g}")
+    fig.suptitle(flags.title(f"{result.speed_kmh:g} km/h, k_b = {result.ballast_stiffness_MN:g} MN/m, "
+                             f"r = {result.ratio:g}"))
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
