@@ -14,6 +14,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
@@ -583,12 +584,18 @@ def _flag_every_third(tables: studies.Tables) -> studies.Tables:
     for name, df in out.items():
         if "converged" in df and name not in ("energy", "variants"):
             df["converged"] = np.arange(len(df)) % 3 != 1
-    if "variants" in out:  # Fig. 3: a variant is one solve, its E_i rows share its verdict
-        v = out["variants"]
-        v["converged"] = np.arange(len(v)) % 2 == 0
-        verdict = dict(zip(v["variant"], v["converged"], strict=True))
-        out["energy"]["converged"] = out["energy"]["variant"].map(verdict)
+    if "variants" in out:  # Fig. 3: a variant is one solve
+        out["variants"]["converged"] = np.arange(len(out["variants"])) % 2 == 0
     return out
+
+
+def _with_verdicts(tables: studies.Tables, table: str) -> pd.DataFrame:
+    """``tables[table]``; Fig. 3's E_i rows with their variant's ``converged``."""
+    df = tables[table]
+    if table == "energy":
+        v = tables["variants"]
+        df = df.assign(converged=df["variant"].map(dict(zip(v["variant"], v["converged"], strict=True))))
+    return df
 
 
 @pytest.mark.parametrize("name", list(PLOTTED_ROWS))
@@ -599,6 +606,7 @@ def test_every_study_figure_marks_the_points_that_are_not_converged(
     fixture = {"stiffness-ratio": "ratio", "damping-benchmark": "damping", "degraded-count": "count"}.get(name, name)
     value = request.getfixturevalue(fixture)
     tables = value[0] if isinstance(value, tuple) else value
+    assert "energy" not in tables or "converged" not in tables["energy"]  # E_i rows are not solves (summary.md)
     everything = {k: v.assign(converged=True) if "converged" in v else v for k, v in tables.items()}
     figs = _drawn(monkeypatch, name, everything)
     assert not _crosses(figs)  # every solve converged: no cross, no count in the title
@@ -610,7 +618,7 @@ def test_every_study_figure_marks_the_points_that_are_not_converged(
     crossed = {(round(x, 9), round(y, 12)) for _, x, y in _crosses(figs)}
     expected, allowed = set(), set()
     for table, xcol, ycols in PLOTTED_ROWS[name]:
-        df = flagged[table]
+        df = _with_verdicts(flagged, table)
         for y in ycols:
             bad = df[~df["converged"]]
             allowed |= {(round(float(a), 9), round(float(b), 12)) for a, b in zip(bad[xcol], bad[y], strict=True)}

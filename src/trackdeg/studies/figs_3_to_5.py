@@ -111,7 +111,7 @@ def convergence(res: str | Resolution = "full", *, jobs: int = 1, show_progress:
         for i, e in enumerate(v["energy_J"]):
             rows.append({"variant": v["variant"], "family": v["family"], "n1": v["n1"], "n3": v["n3"],
                          "nh": v["nh"], "support": i, "offset": i - v["n1"], "energy_J": e,
-                         "uniform_energy_J": v["uniform_energy_J"], "converged": bool(v["converged"])})
+                         "uniform_energy_J": v["uniform_energy_J"]})
     energy = pd.DataFrame(rows)
     changes = []
     for _, v in variants.iterrows():

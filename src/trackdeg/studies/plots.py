@@ -112,6 +112,8 @@ def plot_convergence(t: Tables, folder: Path) -> list[Path]:
     """Fig. 3 of [1]: E_i [J] along the supports for each N1/N3 and nh variant; ``convergence.png``."""
     plt = pyplot()
     e, flags = t["energy"], Flags(t["variants"])
+    v = t["variants"]
+    verdict = dict(zip(v["variant"], v["converged"].astype(bool), strict=True)) if "converged" in v else {}
     ch = t["chosen"].set_index("setting")["value"]
     fig, ax = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True, sharey=True)
     for a, fam in zip(ax, ("lengths", "harmonics"), strict=True):
@@ -121,10 +123,10 @@ def plot_convergence(t: Tables, folder: Path) -> list[Path]:
             study = g["family"].iloc[0] == "automatic"
             chosen = "(calibrated)" in var or "(automatic)" in var
             style = "o-" if study else ("s--" if chosen else ".-")
-            ok = bool(g["converged"].all()) if "converged" in g else True
+            ok = verdict.get(var, True)  # a variant is one solve: its E_i share its verdict
             line, = a.plot(g["offset"], g["energy_J"], style, ms=4 if study or chosen else 3, lw=2 if study else 1,
                            label=var if ok else f"{var}: not converged")
-            flags.frame(a, g, "offset", "energy_J", line.get_color())
+            flags.mark(a, g["offset"], g["energy_J"], np.full(len(g), ok), line.get_color())
         a.axhline(e["uniform_energy_J"].iloc[0], color="k", ls="--", lw=1, label="uniform track")
         a.axvline(0, color="grey", lw=0.5)
         a.set(xlabel="support index - N1 (0 = degraded support)", title=f"increasing {fam}")
