@@ -57,8 +57,10 @@ class Flags:
         if "converged" in frame:
             self.flagged += int((~frame["converged"].astype(bool)).sum())
 
-    def mark(self, ax: Any, x: Any, y: Any, converged: Any, color: Any = None, *, z: Any = None) -> int:
-        """Cross out the points (x, y[, z]) whose ``converged`` is False; how many [-]."""
+    def mark(self, ax: Any, x: Any, y: Any, converged: Any, color: Any = None, *, z: Any = None,
+             one_solve: bool = False) -> int:
+        """Cross out the points (x, y[, z]) whose ``converged`` is False; how many [-]. With
+        ``one_solve`` the points are one solve's (a variant's E_i): the panel's key counts 1."""
         bad = ~np.asarray(converged, dtype=bool)
         n = int(bad.sum())
         if n:
@@ -66,7 +68,7 @@ class Flags:
                      "color": "k" if color is None else color, "label": "_nolegend_", "gid": NOT_CONVERGED_GID}
             points = [np.asarray(x)[bad], np.asarray(y)[bad]] + ([] if z is None else [np.asarray(z)[bad]])
             ax.plot(*points, **style)
-            self._per_axes[id(ax)] = self._per_axes.get(id(ax), 0) + n
+            self._per_axes[id(ax)] = self._per_axes.get(id(ax), 0) + (1 if one_solve else n)
         return n
 
     def frame(self, ax: Any, frame: Any, x: str, y: str, color: Any = None) -> int:
@@ -126,7 +128,7 @@ def plot_convergence(t: Tables, folder: Path) -> list[Path]:
             ok = verdict.get(var, True)  # a variant is one solve: its E_i share its verdict
             line, = a.plot(g["offset"], g["energy_J"], style, ms=4 if study or chosen else 3, lw=2 if study else 1,
                            label=var if ok else f"{var}: not converged")
-            flags.mark(a, g["offset"], g["energy_J"], np.full(len(g), ok), line.get_color())
+            flags.mark(a, g["offset"], g["energy_J"], np.full(len(g), ok), line.get_color(), one_solve=True)
         a.axhline(e["uniform_energy_J"].iloc[0], color="k", ls="--", lw=1, label="uniform track")
         a.axvline(0, color="grey", lw=0.5)
         a.set(xlabel="support index - N1 (0 = degraded support)", title=f"increasing {fam}")
