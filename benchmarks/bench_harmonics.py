@@ -16,7 +16,7 @@ For the sample network (``data/sample``) and a synthetic one (``trackdeg synth -
   that knew each section's nh would pay. checked / one-pass is what the checking costs;
   one-pass / 0.2 is what the accuracy itself costs (a pass's cost grows like nh^2-nh^3).
 
-Prints the seconds of both, their ratio, and how many 0.3 evaluations converged / were
+Prints the seconds of all three, the ratios, and how many 0.3 evaluations converged / were
 refined / at which nh. The mapping itself (N1/N3) is the same for both and not timed.
 """
 
@@ -33,7 +33,7 @@ from threadpoolctl import threadpool_limits
 from trackdeg.core import SolverSettings, clear_caches
 from trackdeg.core.budget import node_budget
 from trackdeg.core.passes import solve_pass
-from trackdeg.network.harmonic_groups import harmonics_group_key
+from trackdeg.network.harmonic_groups import harmonics_group_key, lengthened_section
 from trackdeg.network.lengths import clear_network_lengths
 from trackdeg.pipeline import steps
 from trackdeg.pipeline.harmonics import clear_calibrations
@@ -67,15 +67,21 @@ def bench(name: str, profile: Path, operations: Path) -> None:
     t5 = time.perf_counter()
     for (s, t), e in zip(pairs, out, strict=True):
         needed = SolverSettings(harmonics=e.sleeper_harmonics)
-        solve_pass(s.track, t.wheel, t.speed, e.sleeper_harmonics, needed, with_uniform=True,
-                   max_panels=node_budget(s.track, e.sleeper_harmonics, needed.method))
+        track = s.track
+        if len(e.energy_J) != track.n_supports:  # the evaluation solved the period lengthened for its class
+            longer = lengthened_section(s, t)
+            if longer is None or longer.track.n_supports != len(e.energy_J):
+                raise RuntimeError(f"{s.key}: cannot rebuild the period its evaluation solved")
+            track = longer.track
+        solve_pass(track, t.wheel, t.speed, e.sleeper_harmonics, needed, with_uniform=True,
+                   max_panels=node_budget(track, e.sleeper_harmonics, needed.method))
     oracle = time.perf_counter() - t5
     refined = sum(e.sleeper_harmonics != j[2].harmonics for e, j in zip(out, jobs, strict=True))
     nh = collections.Counter(e.sleeper_harmonics for e in out)
     checked, legacy = t2 - t0, t4 - t3
-    print(f"{name}: {len(pairs)} evaluations in {len(groups)} groups; checked {checked:.2f} s "
-          f"(calibration {t1 - t0:.2f} s + solves {t2 - t1:.2f} s), 0.2 nh=1 unchecked {legacy:.2f} s, "
-          f"ratio {checked / legacy:.2f}; one pass per evaluation at its needed nh {oracle:.2f} s "
+    print(f"{name}: {len(pairs)} evaluations in {len(groups)} groups; checked {checked:.3f} s "
+          f"(calibration {t1 - t0:.3f} s + solves {t2 - t1:.3f} s), 0.2 nh=1 unchecked {legacy:.3f} s, "
+          f"ratio {checked / legacy:.3f}; one pass per evaluation at its needed nh {oracle:.3f} s "
           f"(checked / one-pass {checked / oracle:.2f}, "
           f"one-pass / nh=1 {oracle / legacy:.2f}); converged {sum(e.converged for e in out)}/{len(out)}, "
           f"refined {refined}, nh {dict(sorted(nh.items()))}")

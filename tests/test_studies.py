@@ -545,16 +545,28 @@ def test_first_peak() -> None:
 
 # ---------------------------------------------------------------- flagged points in the figures
 
-#: Per study: (table, x column, y columns) of the panels that draw one point per row of the table.
+def _shown_speeds(df: pd.DataFrame) -> pd.Series:
+    """Fig. 6(a)/(b)'s rows: the speeds nearest 40, 80, 140, 200, 250 and 300 km/h."""
+    speeds = sorted(df["speed_kmh"].unique())
+    return df["speed_kmh"].isin({studies.nearest(speeds, v) for v in (40, 80, 140, 200, 250, 300)})
+
+
+#: Per study: (table, x column, y columns, which rows) of the panels that draw one point per
+#: row of the table (those rows, all rows if None).
 PLOTTED_ROWS = {
-    "convergence": [("energy", "offset", ("energy_J",))],
-    "stiffness-ratio": [("measures", "speed_kmh", ("rms_J", "rms_dd_J", "mdd_J", "dd_degraded_J"))],
-    "damping-benchmark": [("measures", "speed_kmh", ("rms_J", "rms_dd_J", "mdd_J", "dd_degraded_J")),
-                          ("uniform", "speed_kmh", ("uniform_energy_J",)), ("damping", "speed_kmh", ("mdd_J",))],
-    "subgrade": [("measures", "speed_kmh", ("rms_J", "mdd_J")), ("damping_ratio", "speed_kmh", ("rms_J", "mdd_J"))],
-    "parameters": [("measures", "speed_kmh", ("rms_J", "mdd_J"))],
-    "degraded-count": [("measures", "n_degraded", ("rms_J", "mdd_J"))],
+    "convergence": [("energy", "offset", ("energy_J",), None)],
+    "stiffness-ratio": [("measures", "speed_kmh", ("rms_J", "rms_dd_J", "mdd_J", "dd_degraded_J"), None),
+                        ("measures", "speed_kmh", ("uniform_energy_J",), lambda df: df["r"] == 0.25)],
+    "damping-benchmark": [("measures", "speed_kmh", ("rms_J", "rms_dd_J", "mdd_J", "dd_degraded_J"), None),
+                          ("uniform", "speed_kmh", ("uniform_energy_J",), None),
+                          ("damping", "speed_kmh", ("mdd_J",), None)],
+    "subgrade": [("measures", "speed_kmh", ("rms_J", "mdd_J"), None),
+                 ("damping_ratio", "speed_kmh", ("rms_J", "mdd_J"), None)],
+    "parameters": [("measures", "speed_kmh", ("rms_J", "mdd_J"), None)],
+    "degraded-count": [("measures", "n_degraded", ("rms_J", "mdd_J"), _shown_speeds)],
 }
+#: Panels of derived points (ratios of two solves; tested on their own below).
+DERIVED_PANELS = {"degraded-count": {2, 3}}
 
 
 def _drawn(monkeypatch: pytest.MonkeyPatch, name: str, tables: studies.Tables) -> list:
@@ -615,21 +627,26 @@ def test_every_study_figure_marks_the_points_that_are_not_converged(
 
     flagged = _flag_every_third(tables)
     figs = _drawn(monkeypatch, name, flagged)
-    crossed = {(round(x, 9), round(y, 12)) for _, x, y in _crosses(figs)}
-    expected, allowed = set(), set()
-    for table, xcol, ycols in PLOTTED_ROWS[name]:
+    crosses = _crosses(figs)
+    crossed = {(round(x, 9), round(y, 12)) for i, x, y in crosses if i not in DERIVED_PANELS.get(name, ())}
+    expected = set()
+    for table, xcol, ycols, rows in PLOTTED_ROWS[name]:
         df = _with_verdicts(flagged, table)
+        df = df[rows(df)] if rows is not None else df
+        bad = df[~df["converged"]]
         for y in ycols:
-            bad = df[~df["converged"]]
-            allowed |= {(round(float(a), 9), round(float(b), 12)) for a, b in zip(bad[xcol], bad[y], strict=True)}
-            if name != "degraded-count":  # its (a)/(b) panels show a few of the speeds
-                expected |= {(round(float(a), 9), round(float(b), 12)) for a, b in zip(bad[xcol], bad[y], strict=True)}
-    assert expected <= crossed  # every flagged row drawn is crossed out ...
-    if name != "degraded-count":
-        assert crossed <= allowed  # ... and nothing else
-    solves = sum(len(flagged[t]) for t in {p[0] for p in PLOTTED_ROWS[name]} if t != "energy")
+            expected |= {(round(float(a), 9), round(float(b), 12)) for a, b in zip(bad[xcol], bad[y], strict=True)}
+    assert expected  # the test flags some of every figure's points
+    assert crossed == expected  # every flagged point drawn is crossed out, and nothing else
+    for fig in figs:  # every panel with crosses says so in its key
+        for ax in fig.axes:
+            if any(line.get_gid() == "not-converged" for line in ax.get_lines()):
+                assert ax.get_legend() is not None
+                assert any(t.get_text().startswith("not converged (") for t in ax.get_legend().get_texts())
+    tables_drawn = {p[0] for p in PLOTTED_ROWS[name]} - {"energy"}
+    solves = sum(len(flagged[t]) for t in tables_drawn)
     solves += len(flagged["variants"]) if name == "convergence" else 0
-    n_bad = sum(int((~flagged[t]["converged"]).sum()) for t in {p[0] for p in PLOTTED_ROWS[name]} if t != "energy")
+    n_bad = sum(int((~flagged[t]["converged"]).sum()) for t in tables_drawn)
     n_bad += int((~flagged["variants"]["converged"]).sum()) if name == "convergence" else 0
     assert f"x: {n_bad} of {solves} solves not converged" in figs[0]._suptitle.get_text()
     plt.close("all")
@@ -651,6 +668,17 @@ def test_a_saturation_ratio_is_crossed_out_when_either_of_its_solves_is_not_conv
     # every MDD(n)/MDD(1) at that speed is crossed out, and nothing else
     np.testing.assert_allclose(sorted(panel_c), sorted((v_bad, row[f"mdd_{n}_over_1"]) for n in counts), rtol=1e-12)
     plt.close("all")
+    # MDD(3) flagged at another speed: every MDD(n)/MDD(3) of panel (d) there, and MDD(3)/MDD(1) in (c)
+    m["converged"] = True
+    v3 = sorted(m["speed_kmh"].unique())[5]
+    m.loc[(m["n_degraded"] == 3) & np.isclose(m["speed_kmh"], v3), "converged"] = False
+    figs = _drawn(monkeypatch, "degraded-count", t)
+    row = s[np.isclose(s["speed_kmh"], v3)].iloc[0]
+    panel_d = [(x, y) for i, x, y in _crosses(figs) if i == 3]
+    want = [(v3, row[f"mdd_{n}_over_1"] / row["mdd_3_over_1"]) for n in counts if n > 3]
+    np.testing.assert_allclose(sorted(panel_d), sorted(want), rtol=1e-12)
+    assert [(x, y) for i, x, y in _crosses(figs) if i == 2] == [(v3, pytest.approx(row["mdd_3_over_1"]))]
+    plt.close("all")
 
 
 def test_design_chart_figures_mark_the_points_that_are_not_converged(
@@ -669,7 +697,7 @@ def test_design_chart_figures_mark_the_points_that_are_not_converged(
     crossed = sorted((x, y) for _, x, y in _crosses([contours]))
     # Fig. 10 shows r = 0.75: (k_b 100, k_p 300 and 1000) crossed on each of its 4 panels
     assert crossed == sorted([(100.0, 300.0), (100.0, 1000.0)] * 4)
-    assert "x: 8 of 36 solves not converged" in contours._suptitle.get_text()
+    assert "x: 4 of 18 solves not converged" in contours._suptitle.get_text()  # the r = 0.75 solves it draws
     surfaces = [line for ax in figs[0].axes for line in ax.get_lines() if line.get_gid() == "not-converged"]
     assert sum(len(line.get_xdata()) for line in surfaces) == 8  # 2 speeds x 2 r x 2 points, in 3-D
     plt.close("all")

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from trackdeg.core.solution import SolverSettings
 from trackdeg.studies.analysis import nearest
 from trackdeg.studies.cases import Tables
 from trackdeg.studies.figs_3_to_5 import DAMPING_FACTOR_KB_MN
@@ -47,7 +48,7 @@ class Flags:
     def __init__(self, *tables: Any) -> None:
         self.solves = 0
         self.flagged = 0
-        self._per_axes: dict[int, int] = {}
+        self._per_axes: dict[Any, int] = {}
         for frame in tables:
             self.count(frame)
 
@@ -68,7 +69,7 @@ class Flags:
                      "color": "k" if color is None else color, "label": "_nolegend_", "gid": NOT_CONVERGED_GID}
             points = [np.asarray(x)[bad], np.asarray(y)[bad]] + ([] if z is None else [np.asarray(z)[bad]])
             ax.plot(*points, **style)
-            self._per_axes[id(ax)] = self._per_axes.get(id(ax), 0) + (1 if one_solve else n)
+            self._per_axes[ax] = self._per_axes.get(ax, 0) + (1 if one_solve else n)
         return n
 
     def frame(self, ax: Any, frame: Any, x: str, y: str, color: Any = None) -> int:
@@ -77,7 +78,7 @@ class Flags:
 
     def key(self, ax: Any, always: bool = True, **legend: Any) -> None:
         """The panel's legend (if ``always`` or the panel has crosses), with an entry for the crosses."""
-        n = self._per_axes.get(id(ax), 0)
+        n = self._per_axes.get(ax, 0)
         if n:
             ax.plot([], [], NOT_CONVERGED_MARKER, color="k", label=f"not converged ({n})")
         if n or always:
@@ -88,7 +89,7 @@ class Flags:
         if not self.flagged:
             return text
         return (f"{text}\nx: {self.flagged} of {self.solves} solves not converged "
-                f"(error estimate above the 0.5 % tolerance)")
+                f"(error estimate above the {SolverSettings().tolerance:.1%} tolerance)")
 
 
 def pyplot() -> Any:
@@ -188,6 +189,7 @@ def plot_ratio(t: Tables, folder: Path) -> list[Path]:
         if col == "rms_J":
             g = m[m["r"] == 0.25]
             a.plot(g["speed_kmh"], g["uniform_energy_J"], "k--", lw=1, label="uniform E")
+            flags.frame(a, g, "speed_kmh", "uniform_energy_J", "k")  # E_u comes from the same solves
         a.axvline(rs["system_v1_kmh"], color="grey", ls=":", lw=1)
         a.axvline(rs["track_v1_kmh"], color="grey", ls="-.", lw=1)
         a.set(title=title, xlabel="speed [km/h]", ylabel="[J]")
@@ -325,7 +327,7 @@ def plot_design_chart(t: Tables, folder: Path) -> list[Path]:
     with the optimum k_p and the points that are not converged marked; ``design_surfaces.png``,
     ``design_contours.png``."""
     plt = pyplot()
-    grid, opt, flags = t["grid"], t["optimum"], Flags(t["grid"])
+    grid, opt, flags = t["grid"], t["optimum"], Flags(t["grid"])  # Fig. 9: every r
     speeds = sorted(grid["speed_kmh"].unique())
     ratios = sorted(grid["r"].unique())
     paths = []
@@ -333,20 +335,20 @@ def plot_design_chart(t: Tables, folder: Path) -> list[Path]:
     fig = plt.figure(figsize=(14, 4.5), constrained_layout=True)
     for j, v in enumerate(speeds):
         a = fig.add_subplot(1, len(speeds), j + 1, projection="3d")
-        for ratio in ratios:
+        for k, ratio in enumerate(ratios):
             g = grid[np.isclose(grid["speed_kmh"], v) & np.isclose(grid["r"], ratio)]
             p = g.pivot_table(index="kp_MN", columns="kb_MN", values="mdd_J")
             X, Y = np.meshgrid(p.columns.to_numpy(), np.log10(p.index.to_numpy()))
-            surface = a.plot_surface(X, Y, p.to_numpy(), alpha=0.6, linewidth=0)
+            a.plot_surface(X, Y, p.to_numpy(), alpha=0.6, linewidth=0, color=f"C{k}")
             if "converged" in g:
-                flags.mark(a, g["kb_MN"], np.log10(g["kp_MN"]), g["converged"], surface.get_facecolor()[0][:3],
-                           z=g["mdd_J"])
+                flags.mark(a, g["kb_MN"], np.log10(g["kp_MN"]), g["converged"], f"C{k}", z=g["mdd_J"])
         a.set(title=f"MDD, {v:g} km/h, r = {', '.join(f'{x:g}' for x in ratios)}", xlabel="k_b [MN/m]",
               ylabel="log10 k_p [MN/m]", zlabel="MDD [J]")
     fig.suptitle(flags.title("Fig. 9: MDD over ballast and pad stiffness"))
     paths.append(save_figure(fig, folder, "design_surfaces", dpi=60))
     # Fig. 10: contours of MDD and RMS at the largest r, optimum per k_b marked.
     rmax = ratios[-1]
+    flags = Flags(grid[np.isclose(grid["r"], rmax)])  # Fig. 10 draws the largest r only
     fig, ax = plt.subplots(2, len(speeds), figsize=(4.6 * len(speeds), 7.5), constrained_layout=True)
     for j, v in enumerate(speeds):
         g = grid[np.isclose(grid["speed_kmh"], v) & np.isclose(grid["r"], rmax)]
