@@ -389,6 +389,10 @@ def test_design_cli_json(tmp_path: Path) -> None:
         studies.log_parabola_minimum(kp, np.array(curve["mdd_J"])))
     assert (out["pad_stiffness_opt_rms_MN_per_m"], out["rms_min_J"]) == pytest.approx(
         studies.log_parabola_minimum(kp, np.array(curve["rms_J"])))
+    from trackdeg.studies.chart import minimum_converged
+
+    for col in ("mdd", "rms"):  # the optimum's verdict: the solves its parabola goes through
+        assert out[f"{col}_opt_converged"] is minimum_converged(np.array(curve[f"{col}_J"]), curve["converged"])
     assert (tmp_path / "design.png").stat().st_size > 0
 
 
@@ -681,22 +685,42 @@ def test_a_saturation_ratio_is_crossed_out_when_either_of_its_solves_is_not_conv
     plt.close("all")
 
 
+def test_an_optimum_is_converged_when_the_solves_it_is_taken_from_are() -> None:
+    from trackdeg.studies.chart import minimum_converged
+
+    y = np.array([3.0, 2.0, 1.0, 2.0, 3.0])
+    assert minimum_converged(y, [False, True, True, True, False])  # the minimum and its neighbours
+    assert not minimum_converged(y, [True, False, True, True, True])
+    assert not minimum_converged(y, [True, True, True, False, True])
+    assert minimum_converged(np.array([1.0, 2.0, 3.0]), [True, True, False])  # at the end: two points
+    assert not minimum_converged(np.array([1.0, 2.0, 3.0]), [True, False, True])
+
+
 def test_design_chart_figures_mark_the_points_that_are_not_converged(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import matplotlib.pyplot as plt
     import pandas as pd
 
     rows = [{"speed_kmh": v, "r": r, "kb_MN": kb, "kp_MN": kp, "mdd_J": kb * 1e-3 + kp * 1e-4 + r,
-             "rms_J": 1.0 + kp * 1e-4, "converged": not (kb == 100.0 and kp >= 300.0)}
+             "rms_J": 1.0 + kp * 1e-4, "converged": not (kb == 100.0 and kp >= 300.0), "mdd_offset": 0,
+             "error_estimate": 0.01 if kb == 100.0 and kp >= 300.0 else 0.001, "sleeper_harmonics": 3}
             for v in (80.0, 300.0) for r in (0.25, 0.75) for kb in (30.0, 100.0, 200.0) for kp in (30.0, 300.0, 1000.0)]
     grid = pd.DataFrame(rows)
+    from trackdeg.studies.chart import minimum_converged
+
     opt = grid.groupby(["speed_kmh", "r", "kb_MN"], as_index=False).first()
     opt = opt.assign(kp_opt_mdd_MN=30.0, kp_opt_rms_MN=30.0)
+    for col in ("mdd", "rms"):  # as design_chart: the minimum (k_p = 30) and its neighbour (k_p = 300)
+        opt[f"{col}_opt_converged"] = [
+            minimum_converged(g.sort_values("kp_MN")[f"{col}_J"].to_numpy(), g.sort_values("kp_MN")["converged"])
+            for _, g in grid.groupby(["speed_kmh", "r", "kb_MN"])]
+    assert opt["mdd_opt_converged"].tolist() == [kb != 100.0 for kb in opt["kb_MN"]]
     figs = _drawn(monkeypatch, "design-chart", {"grid": grid, "optimum": opt})
     contours = figs[1]
     crossed = sorted((x, y) for _, x, y in _crosses([contours]))
-    # Fig. 10 shows r = 0.75: (k_b 100, k_p 300 and 1000) crossed on each of its 4 panels
-    assert crossed == sorted([(100.0, 300.0), (100.0, 1000.0)] * 4)
+    # Fig. 10 shows r = 0.75: (k_b 100, k_p 300 and 1000) crossed on each of its 4 panels, and the
+    # optimum at k_b = 100, taken from the flagged k_p = 300 too
+    assert crossed == sorted([(100.0, 300.0), (100.0, 1000.0), (100.0, 30.0)] * 4)
     assert "x: 4 of 18 solves not converged" in contours._suptitle.get_text()  # the r = 0.75 solves it draws
     surfaces = [line for ax in figs[0].axes for line in ax.get_lines() if line.get_gid() == "not-converged"]
     assert sum(len(line.get_xdata()) for line in surfaces) == 8  # 2 speeds x 2 r x 2 points, in 3-D
@@ -708,6 +732,9 @@ def test_design_chart_figures_mark_the_points_that_are_not_converged(
     created = []
     monkeypatch.setattr(plt.Figure, "savefig", lambda fig, path, **kw: created.append(fig))
     plot_design(result, tmp_path / "design.png")
-    assert sorted(x for _, x, _ in _crosses(created)) == [300.0, 300.0, 1000.0, 1000.0]
+    # the two flagged points and the optimum (its parabola uses the flagged k_p = 300), per panel
+    assert sorted(x for _, x, _ in _crosses(created)) == [30.0, 30.0, 300.0, 300.0, 1000.0, 1000.0]
+    assert not result.mdd_opt_converged
+    assert result.to_dict()["mdd_opt_converged"] is False
     assert "x: 2 of 3 solves not converged" in created[0]._suptitle.get_text()
     plt.close("all")

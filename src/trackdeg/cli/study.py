@@ -145,8 +145,10 @@ def design(
     for kp, mdd, rms, nh, err, ok in zip(c["kp_MN"], c["mdd_J"], c["rms_J"], c["sleeper_harmonics"],
                                          c["error_estimate"], c["converged"], strict=True):
         typer.echo(f"{kp:11.1f} {mdd:9.4f} {rms:9.4f} {nh:3d} {err:7.2%}{'' if ok else '  NOT CONVERGED'}")
-    typer.echo(f"pad stiffness minimising MDD: {result.kp_opt_mdd_MN:.0f} MN/m (MDD {result.mdd_min_J:.4f} J)")
-    typer.echo(f"pad stiffness minimising RMS: {result.kp_opt_rms_MN:.0f} MN/m (RMS {result.rms_min_J:.4f} J)")
+    for label, k, value, ok in (("MDD", result.kp_opt_mdd_MN, result.mdd_min_J, result.mdd_opt_converged),
+                                ("RMS", result.kp_opt_rms_MN, result.rms_min_J, result.rms_opt_converged)):
+        typer.echo(f"pad stiffness minimising {label}: {k:.0f} MN/m ({label} {value:.4f} J)"
+                   f"{'' if ok else '  NOT CONVERGED (taken from points that are not)'}")
     for label, k in (("MDD", result.kp_opt_mdd_MN), ("RMS", result.kp_opt_rms_MN)):
         if k <= pad_min * 1.0001 or k >= pad_max * 0.9999:
             typer.echo(f"note: the {label} optimum lies at the end of the range searched", err=True)

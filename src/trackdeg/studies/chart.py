@@ -68,6 +68,13 @@ def log_parabola_minimum(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     return float(np.exp(lmin)), float(a * lmin**2 + b * lmin + c)
 
 
+def minimum_converged(y: np.ndarray, converged: np.ndarray) -> bool:
+    """Whether the solves :func:`log_parabola_minimum` takes its minimum from are all converged:
+    the grid minimum of ``y`` and its neighbours (the parabola's three points) [-]."""
+    i = int(np.argmin(y))
+    return bool(np.all(np.asarray(converged, dtype=bool)[max(i - 1, 0):i + 2]))
+
+
 def pad_family(case: Case) -> tuple[float, tuple[float, ...], float]:
     """The family of a design-chart case along which nh is carried: one curve over pad
     stiffness (speed [km/h], ratios [-], k_b [N/m])."""
@@ -106,8 +113,11 @@ def design_chart(res: str | Resolution = "full", *, jobs: int = 1, show_progress
         kp = g["kp_MN"].to_numpy()
         kmdd, mdd = log_parabola_minimum(kp, g["mdd_J"].to_numpy())
         krms, rms = log_parabola_minimum(kp, g["rms_J"].to_numpy())
+        ok = g["converged"].to_numpy()
         rows.append({"kb_MN": kb, "r": ratio, "speed_kmh": v, "kp_opt_mdd_MN": kmdd, "mdd_min_J": mdd,
-                     "kp_opt_rms_MN": krms, "rms_min_J": rms})
+                     "kp_opt_rms_MN": krms, "rms_min_J": rms,
+                     "mdd_opt_converged": minimum_converged(g["mdd_J"].to_numpy(), ok),
+                     "rms_opt_converged": minimum_converged(g["rms_J"].to_numpy(), ok)})
     return {"grid": grid, "optimum": pd.DataFrame(rows)}
 
 
@@ -173,6 +183,16 @@ class DesignResult:
         """Whether every solve of the curve is converged (error estimate within 0.5 %)."""
         return bool(self.curve["converged"].all())
 
+    @property
+    def mdd_opt_converged(self) -> bool:
+        """Whether the solves the MDD optimum is taken from (:func:`minimum_converged`) converged."""
+        return minimum_converged(self.curve["mdd_J"].to_numpy(), self.curve["converged"].to_numpy())
+
+    @property
+    def rms_opt_converged(self) -> bool:
+        """Whether the solves the RMS optimum is taken from (:func:`minimum_converged`) converged."""
+        return minimum_converged(self.curve["rms_J"].to_numpy(), self.curve["converged"].to_numpy())
+
     def to_dict(self) -> dict[str, Any]:
         """JSON form (``trackdeg design --json``)."""
         return {
@@ -185,6 +205,8 @@ class DesignResult:
             "rms_min_J": self.rms_min_J,
             "converged": self.converged,
             "not_converged_points": count_not_converged(self.curve),
+            "mdd_opt_converged": self.mdd_opt_converged,
+            "rms_opt_converged": self.rms_opt_converged,
             "curve": self.curve[["kp_MN", "mdd_J", "rms_J", "mdd_offset", "converged", "error_estimate",
                                  "sleeper_harmonics"]].to_dict(orient="list"),
         }
@@ -252,6 +274,7 @@ def plot_design(result: DesignResult, path: Path) -> Path:
         a.semilogx(c["kp_MN"], c[col], "o-", ms=3)
         flags.frame(a, c, "kp_MN", col, "r")
         a.plot([kopt], [vmin], "r*", ms=12, label=f"optimum {kopt:.0f} MN/m")
+        flags.mark(a, [kopt], [vmin], [minimum_converged(c[col].to_numpy(), c["converged"].to_numpy())], "k")
         a.set(xlabel="pad stiffness k_p [MN/m]", ylabel=f"{label} [J]")
         flags.key(a)
         a.grid(alpha=0.3)

@@ -360,6 +360,9 @@ def plot_design_chart(t: Tables, folder: Path) -> list[Path]:
             a.contour(p.columns, p.index, p.to_numpy(), levels=14, colors="k", linewidths=0.3)
             fig.colorbar(cs, ax=a, label=f"{col[:-2].upper()} [J]")
             a.plot(o["kb_MN"], o[ocol], "r*-", ms=8, label="optimum k_p")
+            verdict = f"{col[:-2]}_opt_converged"  # an optimum from a flagged point is crossed out too
+            if verdict in o:
+                flags.mark(a, o["kb_MN"], o[ocol], o[verdict], "k")
             flags.frame(a, g, "kb_MN", "kp_MN", "w")  # the points whose error estimate is above the tolerance
             a.set(yscale="log", xlabel="k_b [MN/m]", ylabel="k_p [MN/m]",
                   title=f"{col[:-2].upper()}, {v:g} km/h, r = {rmax:g}")
