@@ -89,7 +89,7 @@ class Flags:
         if not self.flagged:
             return text
         return (f"{text}\nx: {self.flagged} of {self.solves} solves not converged "
-                f"(error estimate above the {SolverSettings().tolerance:.1%} tolerance)")
+                f"(error estimate above the {SolverSettings().tolerance * 100:g} % tolerance)")
 
 
 def pyplot() -> Any:
