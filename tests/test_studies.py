@@ -392,7 +392,7 @@ def test_design_cli_json(tmp_path: Path) -> None:
     from trackdeg.studies.chart import minimum_converged
 
     for col in ("mdd", "rms"):  # the optimum's verdict: the solves its parabola goes through
-        assert out[f"{col}_opt_converged"] is minimum_converged(np.array(curve[f"{col}_J"]), curve["converged"])
+        assert out[f"{col}_opt_converged"] is minimum_converged(kp, np.array(curve[f"{col}_J"]), curve["converged"])
     assert (tmp_path / "design.png").stat().st_size > 0
 
 
@@ -686,14 +686,19 @@ def test_a_saturation_ratio_is_crossed_out_when_either_of_its_solves_is_not_conv
 
 
 def test_an_optimum_is_converged_when_the_solves_it_is_taken_from_are() -> None:
-    from trackdeg.studies.chart import minimum_converged
+    from trackdeg.studies.chart import minimum_converged, minimum_points
 
+    x = np.array([30.0, 60.0, 120.0, 240.0, 480.0])
     y = np.array([3.0, 2.0, 1.0, 2.0, 3.0])
-    assert minimum_converged(y, [False, True, True, True, False])  # the minimum and its neighbours
-    assert not minimum_converged(y, [True, False, True, True, True])
-    assert not minimum_converged(y, [True, True, True, False, True])
-    assert minimum_converged(np.array([1.0, 2.0, 3.0]), [True, True, False])  # at the end: two points
-    assert not minimum_converged(np.array([1.0, 2.0, 3.0]), [True, False, True])
+    assert minimum_points(x, y) == (1, 2, 3)  # the parabola's three points
+    assert minimum_converged(x, y, [False, True, True, True, False])
+    assert not minimum_converged(x, y, [True, False, True, True, True])
+    assert not minimum_converged(x, y, [True, True, True, False, True])
+    # at an end of the grid the minimum is that point alone, whatever its neighbour
+    assert minimum_points(x[:3], np.array([1.0, 2.0, 3.0])) == (0,)
+    assert minimum_converged(x[:3], np.array([1.0, 2.0, 3.0]), [True, False, False])
+    assert not minimum_converged(x[:3], np.array([1.0, 2.0, 3.0]), [False, True, True])
+    assert studies.log_parabola_minimum(x, y)[0] == pytest.approx(120.0)
 
 
 def test_design_chart_figures_mark_the_points_that_are_not_converged(
@@ -701,7 +706,8 @@ def test_design_chart_figures_mark_the_points_that_are_not_converged(
     import matplotlib.pyplot as plt
     import pandas as pd
 
-    rows = [{"speed_kmh": v, "r": r, "kb_MN": kb, "kp_MN": kp, "mdd_J": kb * 1e-3 + kp * 1e-4 + r,
+    rows = [{"speed_kmh": v, "r": r, "kb_MN": kb, "kp_MN": kp,
+             "mdd_J": kb * 1e-3 + (math.log10(kp) - math.log10(300.0)) ** 2 + r,  # least at k_p = 300
              "rms_J": 1.0 + kp * 1e-4, "converged": not (kb == 100.0 and kp >= 300.0), "mdd_offset": 0,
              "error_estimate": 0.01 if kb == 100.0 and kp >= 300.0 else 0.001, "sleeper_harmonics": 3}
             for v in (80.0, 300.0) for r in (0.25, 0.75) for kb in (30.0, 100.0, 200.0) for kp in (30.0, 300.0, 1000.0)]
@@ -709,32 +715,40 @@ def test_design_chart_figures_mark_the_points_that_are_not_converged(
     from trackdeg.studies.chart import minimum_converged
 
     opt = grid.groupby(["speed_kmh", "r", "kb_MN"], as_index=False).first()
-    opt = opt.assign(kp_opt_mdd_MN=30.0, kp_opt_rms_MN=30.0)
-    for col in ("mdd", "rms"):  # as design_chart: the minimum (k_p = 30) and its neighbour (k_p = 300)
+    opt = opt.assign(kp_opt_mdd_MN=300.0, kp_opt_rms_MN=30.0)
+    for col in ("mdd", "rms"):  # as design_chart: the points each minimum is taken from
         opt[f"{col}_opt_converged"] = [
-            minimum_converged(g.sort_values("kp_MN")[f"{col}_J"].to_numpy(), g.sort_values("kp_MN")["converged"])
+            minimum_converged(g.sort_values("kp_MN")["kp_MN"].to_numpy(), g.sort_values("kp_MN")[f"{col}_J"].to_numpy(),
+                              g.sort_values("kp_MN")["converged"].to_numpy())
             for _, g in grid.groupby(["speed_kmh", "r", "kb_MN"])]
+    # MDD: a parabola through k_p = 30, 300, 1000, flagged at k_b = 100; RMS: k_p = 30 alone, converged
     assert opt["mdd_opt_converged"].tolist() == [kb != 100.0 for kb in opt["kb_MN"]]
+    assert opt["rms_opt_converged"].all()
     figs = _drawn(monkeypatch, "design-chart", {"grid": grid, "optimum": opt})
     contours = figs[1]
     crossed = sorted((x, y) for _, x, y in _crosses([contours]))
     # Fig. 10 shows r = 0.75: (k_b 100, k_p 300 and 1000) crossed on each of its 4 panels, and the
-    # optimum at k_b = 100, taken from the flagged k_p = 300 too
-    assert crossed == sorted([(100.0, 300.0), (100.0, 1000.0), (100.0, 30.0)] * 4)
+    # MDD optimum at k_b = 100 (k_p = 300) on its 2 MDD panels
+    assert crossed == sorted([(100.0, 300.0), (100.0, 1000.0)] * 4 + [(100.0, 300.0)] * 2)
     assert "x: 4 of 18 solves not converged" in contours._suptitle.get_text()  # the r = 0.75 solves it draws
     surfaces = [line for ax in figs[0].axes for line in ax.get_lines() if line.get_gid() == "not-converged"]
     assert sum(len(line.get_xdata()) for line in surfaces) == 8  # 2 speeds x 2 r x 2 points, in 3-D
     plt.close("all")
-    result = studies.DesignResult(140.0, 100.0, 0.5, 30.0, 0.1, 30.0, 1.0,
-                                  grid[(grid["speed_kmh"] == 80.0) & (grid["r"] == 0.25) & (grid["kb_MN"] == 100.0)])
+    curve = grid[(grid["speed_kmh"] == 80.0) & (grid["r"] == 0.25) & (grid["kb_MN"] == 100.0)]
+    kmdd, mdd = studies.log_parabola_minimum(curve["kp_MN"].to_numpy(), curve["mdd_J"].to_numpy())
+    result = studies.DesignResult(140.0, 100.0, 0.5, kmdd, mdd, 30.0, 1.0,
+                                  curve)
     from trackdeg.studies.chart import plot_design
 
     created = []
     monkeypatch.setattr(plt.Figure, "savefig", lambda fig, path, **kw: created.append(fig))
     plot_design(result, tmp_path / "design.png")
-    # the two flagged points and the optimum (its parabola uses the flagged k_p = 300), per panel
-    assert sorted(x for _, x, _ in _crosses(created)) == [30.0, 30.0, 300.0, 300.0, 1000.0, 1000.0]
+    # the two flagged points per panel, and the MDD optimum (its parabola goes through the flagged
+    # k_p = 300 and 1000); the RMS optimum is k_p = 30 alone, converged
+    xs = sorted(x for _, x, _ in _crosses(created))
+    assert xs == pytest.approx([300.0, 300.0, 300.0, 1000.0, 1000.0], rel=1e-6)
     assert not result.mdd_opt_converged
+    assert result.rms_opt_converged
     assert result.to_dict()["mdd_opt_converged"] is False
     assert "x: 2 of 3 solves not converged" in created[0]._suptitle.get_text()
     plt.close("all")

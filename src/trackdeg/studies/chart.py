@@ -38,12 +38,24 @@ if TYPE_CHECKING:
     import pandas as pd
 
 
+def minimum_points(x: np.ndarray, y: np.ndarray) -> tuple[int, ...]:
+    """The grid indices :func:`log_parabola_minimum` takes its minimum from: the grid minimum
+    and its two neighbours where the parabola through them is convex, else the grid minimum
+    alone (at an end of the grid, or where a <= 0)."""
+    i = int(np.argmin(y))
+    if i == 0 or i == len(x) - 1:
+        return (i,)
+    a = np.polyfit(np.log(x[i - 1:i + 2]), y[i - 1:i + 2], 2)[0]
+    return (i - 1, i, i + 1) if a > 0 else (i,)
+
+
 def log_parabola_minimum(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     """The minimum of y(x) over a grid x > 0 (ascending), refined by a parabola in log x.
 
     The parabola y = a (ln x)^2 + b ln x + c goes through the grid minimum and its two
     neighbours; its vertex x* = exp(-b / 2a), y* = c - b^2 / 4a is returned. At an end of the
-    grid, or where the three points are not convex (a <= 0), the grid minimum itself.
+    grid, or where the three points are not convex (a <= 0), the grid minimum itself
+    (:func:`minimum_points`).
 
     Parameters
     ----------
@@ -57,22 +69,20 @@ def log_parabola_minimum(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     tuple of float
         (x*, y*) in the units of ``x`` and ``y``.
     """
-    i = int(np.argmin(y))
-    if i == 0 or i == len(x) - 1:
+    points = minimum_points(x, y)
+    i = points[len(points) // 2]
+    if len(points) == 1:
         return float(x[i]), float(y[i])
-    lx = np.log(x[i - 1:i + 2])
-    a, b, c = np.polyfit(lx, y[i - 1:i + 2], 2)
-    if a <= 0:
-        return float(x[i]), float(y[i])
+    a, b, c = np.polyfit(np.log(x[i - 1:i + 2]), y[i - 1:i + 2], 2)
     lmin = -b / (2 * a)
     return float(np.exp(lmin)), float(a * lmin**2 + b * lmin + c)
 
 
-def minimum_converged(y: np.ndarray, converged: np.ndarray) -> bool:
-    """Whether the solves :func:`log_parabola_minimum` takes its minimum from are all converged:
-    the grid minimum of ``y`` and its neighbours (the parabola's three points) [-]."""
-    i = int(np.argmin(y))
-    return bool(np.all(np.asarray(converged, dtype=bool)[max(i - 1, 0):i + 2]))
+def minimum_converged(x: np.ndarray, y: np.ndarray, converged: np.ndarray) -> bool:
+    """Whether the solves :func:`log_parabola_minimum` takes its minimum of ``y`` over the grid
+    ``x`` from (:func:`minimum_points`) are all converged [-]."""
+    ok = np.asarray(converged, dtype=bool)
+    return bool(all(ok[i] for i in minimum_points(np.asarray(x, dtype=float), np.asarray(y, dtype=float))))
 
 
 def pad_family(case: Case) -> tuple[float, tuple[float, ...], float]:
@@ -116,8 +126,8 @@ def design_chart(res: str | Resolution = "full", *, jobs: int = 1, show_progress
         ok = g["converged"].to_numpy()
         rows.append({"kb_MN": kb, "r": ratio, "speed_kmh": v, "kp_opt_mdd_MN": kmdd, "mdd_min_J": mdd,
                      "kp_opt_rms_MN": krms, "rms_min_J": rms,
-                     "mdd_opt_converged": minimum_converged(g["mdd_J"].to_numpy(), ok),
-                     "rms_opt_converged": minimum_converged(g["rms_J"].to_numpy(), ok)})
+                     "mdd_opt_converged": minimum_converged(kp, g["mdd_J"].to_numpy(), ok),
+                     "rms_opt_converged": minimum_converged(kp, g["rms_J"].to_numpy(), ok)})
     return {"grid": grid, "optimum": pd.DataFrame(rows)}
 
 
@@ -185,13 +195,15 @@ class DesignResult:
 
     @property
     def mdd_opt_converged(self) -> bool:
-        """Whether the solves the MDD optimum is taken from (:func:`minimum_converged`) converged."""
-        return minimum_converged(self.curve["mdd_J"].to_numpy(), self.curve["converged"].to_numpy())
+        """Whether the solves the MDD optimum is taken from (:func:`minimum_points`) converged."""
+        return minimum_converged(self.curve["kp_MN"].to_numpy(), self.curve["mdd_J"].to_numpy(),
+                                 self.curve["converged"].to_numpy())
 
     @property
     def rms_opt_converged(self) -> bool:
-        """Whether the solves the RMS optimum is taken from (:func:`minimum_converged`) converged."""
-        return minimum_converged(self.curve["rms_J"].to_numpy(), self.curve["converged"].to_numpy())
+        """Whether the solves the RMS optimum is taken from (:func:`minimum_points`) converged."""
+        return minimum_converged(self.curve["kp_MN"].to_numpy(), self.curve["rms_J"].to_numpy(),
+                                 self.curve["converged"].to_numpy())
 
     def to_dict(self) -> dict[str, Any]:
         """JSON form (``trackdeg design --json``)."""
@@ -274,7 +286,8 @@ def plot_design(result: DesignResult, path: Path) -> Path:
         a.semilogx(c["kp_MN"], c[col], "o-", ms=3)
         flags.frame(a, c, "kp_MN", col, "r")
         a.plot([kopt], [vmin], "r*", ms=12, label=f"optimum {kopt:.0f} MN/m")
-        flags.mark(a, [kopt], [vmin], [minimum_converged(c[col].to_numpy(), c["converged"].to_numpy())], "k")
+        flags.mark(a, [kopt], [vmin], [minimum_converged(c["kp_MN"].to_numpy(), c[col].to_numpy(),
+                                                         c["converged"].to_numpy())], "k")
         a.set(xlabel="pad stiffness k_p [MN/m]", ylabel=f"{label} [J]")
         flags.key(a)
         a.grid(alpha=0.3)
