@@ -45,7 +45,7 @@ def test_bench_harmonics_measures_the_sample_network(capsys: pytest.CaptureFixtu
     line = capsys.readouterr().out
     m = re.search(r"(\d+) evaluations in (\d+) groups; checked ([\d.]+) s \(calibration ([\d.]+) s \+ solves "
                   r"([\d.]+) s\), 0\.2 nh=1 unchecked ([\d.]+) s, ratio ([\d.]+); one pass per evaluation at its "
-                  r"needed nh ([\d.]+) s", line)
+                  r"needed nh ([\d.]+) s \(checked / one-pass ([\d.]+), one-pass / nh=1 ([\d.]+)\)", line)
     assert m, line
     n_eval, groups = int(m[1]), int(m[2])
     checked, calibration, solves, legacy, ratio, oracle = (float(m[i]) for i in (3, 4, 5, 6, 7, 8))
@@ -56,4 +56,6 @@ def test_bench_harmonics_measures_the_sample_network(capsys: pytest.CaptureFixtu
     assert ratio == pytest.approx(checked / legacy, rel=0.02)
     assert legacy > 0.0
     assert oracle > 0.0
+    assert float(m[9]) == pytest.approx(checked / oracle, rel=0.02)  # the ratios printed are those of the seconds
+    assert float(m[10]) == pytest.approx(oracle / legacy, rel=0.02)
     assert f"converged {n_eval}/{n_eval}" in line

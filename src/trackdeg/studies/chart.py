@@ -38,15 +38,22 @@ if TYPE_CHECKING:
     import pandas as pd
 
 
+def _minimum_fit(x: np.ndarray, y: np.ndarray) -> tuple[int, np.ndarray | None]:
+    """The grid minimum's index and the coefficients (a, b, c) of the parabola in ln x through it
+    and its two neighbours; None where there is no convex parabola (an end of the grid, a <= 0)."""
+    i = int(np.argmin(y))
+    if i == 0 or i == len(x) - 1:
+        return i, None
+    coeffs = np.polyfit(np.log(x[i - 1:i + 2]), y[i - 1:i + 2], 2)
+    return i, (coeffs if coeffs[0] > 0 else None)
+
+
 def minimum_points(x: np.ndarray, y: np.ndarray) -> tuple[int, ...]:
     """The grid indices :func:`log_parabola_minimum` takes its minimum from: the grid minimum
     and its two neighbours where the parabola through them is convex, else the grid minimum
     alone (at an end of the grid, or where a <= 0)."""
-    i = int(np.argmin(y))
-    if i == 0 or i == len(x) - 1:
-        return (i,)
-    a = np.polyfit(np.log(x[i - 1:i + 2]), y[i - 1:i + 2], 2)[0]
-    return (i - 1, i, i + 1) if a > 0 else (i,)
+    i, coeffs = _minimum_fit(x, y)
+    return (i,) if coeffs is None else (i - 1, i, i + 1)
 
 
 def log_parabola_minimum(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
@@ -69,11 +76,10 @@ def log_parabola_minimum(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     tuple of float
         (x*, y*) in the units of ``x`` and ``y``.
     """
-    points = minimum_points(x, y)
-    i = points[len(points) // 2]
-    if len(points) == 1:
+    i, coeffs = _minimum_fit(x, y)
+    if coeffs is None:
         return float(x[i]), float(y[i])
-    a, b, c = np.polyfit(np.log(x[i - 1:i + 2]), y[i - 1:i + 2], 2)
+    a, b, c = coeffs
     lmin = -b / (2 * a)
     return float(np.exp(lmin)), float(a * lmin**2 + b * lmin + c)
 
@@ -193,17 +199,21 @@ class DesignResult:
         """Whether every solve of the curve is converged (error estimate within 0.5 %)."""
         return bool(self.curve["converged"].all())
 
+    def optimum_converged(self, measure: str) -> bool:
+        """Whether the solves the optimum of ``measure`` ("mdd_J" or "rms_J") is taken from
+        (:func:`minimum_points`) converged."""
+        c = self.curve
+        return minimum_converged(c["kp_MN"].to_numpy(), c[measure].to_numpy(), c["converged"].to_numpy())
+
     @property
     def mdd_opt_converged(self) -> bool:
-        """Whether the solves the MDD optimum is taken from (:func:`minimum_points`) converged."""
-        return minimum_converged(self.curve["kp_MN"].to_numpy(), self.curve["mdd_J"].to_numpy(),
-                                 self.curve["converged"].to_numpy())
+        """Whether the solves the MDD optimum is taken from converged (:meth:`optimum_converged`)."""
+        return self.optimum_converged("mdd_J")
 
     @property
     def rms_opt_converged(self) -> bool:
-        """Whether the solves the RMS optimum is taken from (:func:`minimum_points`) converged."""
-        return minimum_converged(self.curve["kp_MN"].to_numpy(), self.curve["rms_J"].to_numpy(),
-                                 self.curve["converged"].to_numpy())
+        """Whether the solves the RMS optimum is taken from converged (:meth:`optimum_converged`)."""
+        return self.optimum_converged("rms_J")
 
     def to_dict(self) -> dict[str, Any]:
         """JSON form (``trackdeg design --json``)."""
@@ -286,8 +296,7 @@ def plot_design(result: DesignResult, path: Path) -> Path:
         a.semilogx(c["kp_MN"], c[col], "o-", ms=3)
         flags.frame(a, c, "kp_MN", col, "r")
         a.plot([kopt], [vmin], "r*", ms=12, label=f"optimum {kopt:.0f} MN/m")
-        flags.mark(a, [kopt], [vmin], [minimum_converged(c["kp_MN"].to_numpy(), c[col].to_numpy(),
-                                                         c["converged"].to_numpy())], "k")
+        flags.mark(a, [kopt], [vmin], [result.optimum_converged(col)], "k")
         a.set(xlabel="pad stiffness k_p [MN/m]", ylabel=f"{label} [J]")
         flags.key(a)
         a.grid(alpha=0.3)

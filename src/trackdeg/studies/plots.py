@@ -23,7 +23,7 @@ import numpy as np
 
 from trackdeg.core.solution import SolverSettings
 from trackdeg.studies.analysis import nearest
-from trackdeg.studies.cases import Tables
+from trackdeg.studies.cases import Tables, count_not_converged
 from trackdeg.studies.figs_3_to_5 import DAMPING_FACTOR_KB_MN
 from trackdeg.studies.figs_6_to_8 import CLAIM_TOLERANCE, PARAMETERS
 from trackdeg.units import N_PER_M_PER_MN_PER_M, NS_PER_M_PER_KNS_PER_M
@@ -56,7 +56,7 @@ class Flags:
         """Register the solves (rows) of ``frame`` and how many are not converged."""
         self.solves += len(frame)
         if "converged" in frame:
-            self.flagged += int((~frame["converged"].astype(bool)).sum())
+            self.flagged += count_not_converged(frame)
 
     def mark(self, ax: Any, x: Any, y: Any, converged: Any, color: Any = None, *, z: Any = None,
              one_solve: bool = False) -> int:
